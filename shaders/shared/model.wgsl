@@ -1,0 +1,61 @@
+// The robot model as the GPU sees it: read-only, shared by all environments. Each struct is mirrored by
+// a #[repr(C)] struct in src/model/gpu.rs (named there); a test checks both layouts agree.
+
+const JNT_FIXED: u32 = 0u;
+const JNT_HINGE: u32 = 1u;
+const JNT_SLIDE: u32 = 2u;
+
+// Largest tree a kernel handles (per-thread scratch arrays); the model loader enforces it.
+const MAX_BODY: u32 = 16u;
+
+// One body (link) in tree order: parents come before children. Frame at q = 0 relative to the parent.
+struct Body {
+    pos: vec4<f32>,         // xyz: origin in the parent frame (m)
+    quat: vec4<f32>,        // orientation in the parent frame (w, x, y, z)
+    axis: vec4<f32>,        // xyz: joint axis in this body's frame (unit)
+    com_mass: vec4<f32>,    // xyz: centre of mass in this body's frame (m); w: mass (kg)
+    inertia: vec4<f32>,     // xyz: ixx, iyy, izz about the centre of mass, body axes (kg m^2)
+    inertia_off: vec4<f32>, // xyz: ixy, ixz, iyz (kg m^2)
+    parent: i32,            // -1 for the root
+    jnt_type: u32,          // JNT_*
+    qpos_adr: u32,          // first qpos slot of the joint (unused for JNT_FIXED)
+    dof_adr: u32,           // first dof (qvel slot) of the joint (unused for JNT_FIXED)
+}
+
+// One degree of freedom (a qvel slot).
+struct Dof {
+    range: vec2<f32>, // joint limits (rad or m); lower > upper means unlimited
+    armature: f32,    // rotor inertia added to the mass matrix diagonal (kg m^2 or kg)
+    damping: f32,     // viscous damping (N m s/rad or N s/m)
+}
+
+const GEOM_BOX: u32 = 0u;      // size.xyz: half extents
+const GEOM_CAPSULE: u32 = 1u;  // size.x: radius, size.y: half length of the segment along local z
+const GEOM_CYLINDER: u32 = 2u; // size.x: radius, size.y: half height along local z
+const GEOM_SPHERE: u32 = 3u;   // size.x: radius
+const GEOM_COLLIDE: u32 = 1u;  // flags bit: takes part in contacts
+const GEOM_VISUAL: u32 = 2u;   // flags bit: drawn by the cameras
+
+// A primitive attached to a body, posed in the body's frame.
+struct Geom {
+    pos: vec4<f32>,  // xyz: centre in the body frame (m)
+    quat: vec4<f32>, // orientation in the body frame
+    size: vec4<f32>, // see GEOM_* (m)
+    rgba: vec4<f32>, // colour, linear 0..1
+    body: u32,
+    kind: u32,
+    flags: u32,
+    pad0: u32,
+}
+
+// Sizes of one launch; `body` is the kernel's subject (e.g. the body whose Jacobian is wanted).
+struct Dims {
+    n_env: u32,
+    n_body: u32,
+    nq: u32,
+    nv: u32,
+    body: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}

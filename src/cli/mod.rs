@@ -1,0 +1,43 @@
+//! Command-line interface: one file per command.
+
+mod info;
+mod trace;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(name = "grasp-gpu", version, about = "A GPU engine that teaches a Franka Panda to grasp")]
+pub struct Cli {
+    /// Configuration file (TOML); missing keys take the reference recipe's values.
+    #[arg(long, short = 'c', global = true, default_value = crate::config::DEFAULT_CONFIG)]
+    pub config: PathBuf,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Print the GPU adapter, backend, driver and the limits that matter.
+    Info,
+    /// Run configurations (and, once dynamics lands, control sequences) through the engine and write
+    /// link poses and the hand Jacobian as JSON, for comparison with other simulators.
+    Trace(trace::Args),
+}
+
+/// Runs a command; errors print as one line. Exit codes: 0 ok, 1 failure, 2 no usable GPU adapter.
+pub fn run(cli: Cli) -> ExitCode {
+    let result = crate::config::Config::load(&cli.config).and_then(|cfg| match &cli.command {
+        Command::Info => info::run(),
+        Command::Trace(args) => trace::run(&cfg, args),
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let no_adapter = e.chain().any(|c| c.is::<crate::gpu::NoAdapter>());
+            ExitCode::from(if no_adapter { 2 } else { 1 })
+        }
+    }
+}

@@ -1,0 +1,181 @@
+//! `grasp-gpu trace --input IN.json --output OUT.json`: runs configurations through the engine and
+//! writes what a comparison with another simulator needs. The format is a public contract:
+//!
+//!     IN  = {"envs": [{"qpos": [9], "qvel": [9]?, "box_pos": [3]?, "box_quat": [4]?, "ctrl": [[9], ...]?}, ...]}
+//!     OUT = {"envs": [{"hand_jacobian": [[9] x 6, linear rows first],
+//!                      "steps": [{"qpos": [9], "qvel": [9],
+//!                                 "links": {"hand"|"left_finger"|"right_finger"|"box": {"pos": [3], "quat": [4]}}}]}]}
+//!
+//! `steps[0]` is the initial state, then one entry per control step. Extra keys are allowed in and out.
+
+use crate::config::Config;
+use crate::sim::Sim;
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Input JSON (see `grasp-gpu trace --help` or src/cli/trace.rs for the format).
+    #[arg(long, short)]
+    pub input: PathBuf,
+    /// Output JSON; written only when the whole trace succeeded.
+    #[arg(long, short)]
+    pub output: PathBuf,
+}
+
+/// The box's pose when the input gives none: the centre of the reset distribution, lying face down.
+const BOX_POS: [f32; 3] = [0.4, 0.0, 0.025];
+const BOX_QUAT: [f32; 4] = [0.0, 1.0, 0.0, 0.0];
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvIn {
+    pub qpos: Vec<f32>,
+    pub qvel: Vec<f32>,
+    pub box_pos: [f32; 3],
+    pub box_quat: [f32; 4],
+    pub ctrl: Vec<Vec<f32>>,
+}
+
+pub fn run(cfg: &Config, args: &Args) -> Result<()> {
+    let text = std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {}", args.input.display()))?;
+    let sim = Sim::new(cfg)?;
+    let (nq, nv) = (sim.model.nq, sim.model.nv);
+    let envs = parse(&text, nq, nv).with_context(|| format!("invalid trace input {}", args.input.display()))?;
+    if envs.iter().any(|e| !e.ctrl.is_empty()) {
+        bail!("`ctrl` steps need the dynamics stage, which this build does not have yet; give no `ctrl` (kinematics only)");
+    }
+    let out = trace(&sim, &envs)?;
+    let tmp = args.output.with_extension("json.partial");
+    std::fs::write(&tmp, serde_json::to_string(&out)?).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &args.output).with_context(|| format!("cannot write {}", args.output.display()))?;
+    eprintln!("trace: {} envs -> {}", envs.len(), args.output.display());
+    Ok(())
+}
+
+/// Runs the kinematics of every environment at once on the GPU and lays the results out as OUT.
+fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
+    let qpos: Vec<f32> = envs.iter().flat_map(|e| e.qpos.iter().copied()).collect();
+    let state = sim.state(envs.len());
+    state.set_qpos(sim.gpu, &qpos);
+    sim.forward(&state);
+    let frame = state.read(sim.gpu)?;
+    let m = &sim.model;
+    let (nb, nv) = (m.n_body(), m.nv);
+    let link = |env: usize, b: usize| {
+        let o = env * nb + b;
+        json!({"pos": &frame.xpos[o * 3..o * 3 + 3], "quat": &frame.xquat[o * 4..o * 4 + 4]})
+    };
+    let out: Vec<Value> = envs
+        .iter()
+        .enumerate()
+        .map(|(i, e)| {
+            let jac = &frame.hand_jacobian[i * 6 * nv..(i + 1) * 6 * nv];
+            let rows: Vec<&[f32]> = jac.chunks(nv).collect();
+            json!({
+                "hand_jacobian": rows,
+                "steps": [{
+                    "qpos": e.qpos,
+                    "qvel": e.qvel,
+                    "links": {
+                        "hand": link(i, m.hand),
+                        "left_finger": link(i, m.left_finger),
+                        "right_finger": link(i, m.right_finger),
+                        "box": {"pos": e.box_pos, "quat": e.box_quat},
+                    },
+                }],
+            })
+        })
+        .collect();
+    Ok(json!({ "envs": out }))
+}
+
+/// Parses and checks IN; every error names the field (e.g. `envs[3].qpos`).
+pub fn parse(text: &str, nq: usize, nv: usize) -> Result<Vec<EnvIn>> {
+    let doc: Value = serde_json::from_str(text).context("not valid JSON")?;
+    let envs = doc.get("envs").context("missing field `envs`")?.as_array().context("`envs` must be an array")?;
+    if envs.is_empty() {
+        bail!("`envs` is empty");
+    }
+    envs.iter()
+        .enumerate()
+        .map(|(i, e)| {
+            let field = |name: &str| e.get(name).filter(|v| !v.is_null());
+            let name = |f: &str| format!("envs[{i}].{f}");
+            let qpos = numbers(field("qpos").with_context(|| format!("missing field `{}`", name("qpos")))?, nq, &name("qpos"))?;
+            let qvel = match field("qvel") {
+                Some(v) => numbers(v, nv, &name("qvel"))?,
+                None => vec![0.0; nv],
+            };
+            let box_pos = match field("box_pos") {
+                Some(v) => numbers(v, 3, &name("box_pos"))?.try_into().unwrap(),
+                None => BOX_POS,
+            };
+            let box_quat: [f32; 4] = match field("box_quat") {
+                Some(v) => numbers(v, 4, &name("box_quat"))?.try_into().unwrap(),
+                None => BOX_QUAT,
+            };
+            let n = box_quat.iter().map(|x| x * x).sum::<f32>().sqrt();
+            if !(n > 1e-6) {
+                bail!("`{}` is not a rotation (zero length)", name("box_quat"));
+            }
+            let ctrl = match field("ctrl") {
+                Some(v) => v
+                    .as_array()
+                    .with_context(|| format!("`{}` must be an array of arrays", name("ctrl")))?
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| numbers(c, nq, &format!("{}[{k}]", name("ctrl"))))
+                    .collect::<Result<_>>()?,
+                None => Vec::new(),
+            };
+            Ok(EnvIn { qpos, qvel, box_pos, box_quat: box_quat.map(|x| x / n), ctrl })
+        })
+        .collect()
+}
+
+fn numbers(v: &Value, len: usize, name: &str) -> Result<Vec<f32>> {
+    let a = v.as_array().with_context(|| format!("`{name}` must be an array of {len} numbers"))?;
+    if a.len() != len {
+        bail!("`{name}` has {} numbers, expected {len}", a.len());
+    }
+    a.iter()
+        .enumerate()
+        .map(|(k, x)| {
+            let f = x.as_f64().with_context(|| format!("`{name}[{k}]` is not a number"))? as f32;
+            if !f.is_finite() {
+                bail!("`{name}[{k}]` is not finite in f32");
+            }
+            Ok(f)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        format!("{:#}", parse(text, 9, 9).unwrap_err())
+    }
+
+    #[test]
+    fn defaults_fill_optional_fields() {
+        let e = &parse(r#"{"envs": [{"qpos": [0,0,0,-2,0,2,0,0.04,0.04], "extra": 1}]}"#, 9, 9).unwrap()[0];
+        assert_eq!(e.qvel, vec![0.0; 9]);
+        assert_eq!(e.box_pos, BOX_POS);
+        assert_eq!(e.box_quat, BOX_QUAT);
+        assert!(e.ctrl.is_empty());
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        assert!(err("{").contains("not valid JSON"));
+        assert!(err(r#"{"env": []}"#).contains("`envs`"));
+        assert!(err(r#"{"envs": [{"qpos": [1,2]}]}"#).contains("`envs[0].qpos` has 2 numbers, expected 9"));
+        let q = "[0,0,0,0,0,0,0,0,0]";
+        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}}}, {{"qpos": {q}, "box_pos": [1, "a", 2]}}]}}"#)).contains("`envs[1].box_pos[1]` is not a number"));
+        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "ctrl": [{q}, [1]]}}]}}"#)).contains("`envs[0].ctrl[1]` has 1 numbers"));
+        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "qvel": [1e39,0,0,0,0,0,0,0,0]}}]}}"#)).contains("`envs[0].qvel[0]` is not finite"));
+    }
+}

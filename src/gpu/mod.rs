@@ -1,0 +1,88 @@
+//! The one GPU context: our wgpu adapter/device/queue, with Burn's wgpu backend registered on that same
+//! device, so buffers our WGSL kernels write are Burn tensors without a copy, and the reverse.
+
+mod buffer;
+mod kernel;
+pub mod shaders;
+
+pub use kernel::WORKGROUP;
+
+use anyhow::{Context, Result};
+use burn::backend::wgpu::{RuntimeOptions, WgpuSetup, try_init_device, wgpu};
+use std::sync::OnceLock;
+
+/// No usable GPU adapter: the CLI turns this into exit code 2.
+#[derive(Debug)]
+pub struct NoAdapter(pub String);
+
+impl std::fmt::Display for NoAdapter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "no GPU adapter found ({}); on a machine without a GPU install Mesa's software Vulkan driver: apt-get install mesa-vulkan-drivers",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for NoAdapter {}
+
+pub struct Gpu {
+    /// Burn's device for tensors and modules (use `.autodiff()` for training).
+    pub device: burn::tensor::Device,
+    /// The same device as CubeCL sees it, and its client: our kernels launch through it, on the same
+    /// queue and stream as Burn's work, so the two are ordered without extra synchronisation.
+    pub cube: cubecl::Device,
+    pub client: cubecl::client::Client,
+    pub adapter: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+}
+
+impl Gpu {
+    /// The process-wide context, created on first use. Registering a device with Burn twice would
+    /// make a second runtime with its own memory pools, so there is exactly one.
+    pub fn get() -> Result<&'static Gpu> {
+        static GPU: OnceLock<std::result::Result<Gpu, String>> = OnceLock::new();
+        match GPU.get_or_init(|| Gpu::create().map_err(|e| format!("{e:#}"))) {
+            Ok(g) => Ok(g),
+            Err(e) if e.starts_with("no GPU adapter") => Err(NoAdapter(e.clone()).into()),
+            Err(e) => Err(anyhow::anyhow!("{e}")),
+        }
+    }
+
+    fn create() -> Result<Gpu> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            // Vulkan, Metal, DX12: every backend with full compute; lavapipe is a Vulkan adapter.
+            backends: wgpu::Backends::PRIMARY,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            ..Default::default()
+        }))
+        .map_err(|e| NoAdapter(e.to_string()))?;
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        // CubeCL reads dtype support and limits from the adapter, so the device gets all of both.
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("grasp-gpu"),
+            required_features: adapter.features().difference(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS),
+            required_limits: limits.clone(),
+            // As CubeCL requests its own devices: its kernels may use the experimental features.
+            experimental_features: unsafe { wgpu::ExperimentalFeatures::enabled() },
+            memory_hints: wgpu::MemoryHints::MemoryUsage,
+            trace: wgpu::Trace::Off,
+        }))
+        .with_context(|| format!("cannot open GPU device {} ({:?})", info.name, info.backend))?;
+        let setup = WgpuSetup { instance, adapter, device, queue, backend: info.backend };
+        let options = RuntimeOptions::try_default().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let wgpu_device = try_init_device(setup, options).map_err(|e| anyhow::anyhow!("Burn cannot use the GPU device: {e:?}"))?;
+        let cube = cubecl::Device::Wgpu(wgpu_device.clone());
+        Ok(Gpu { device: burn::tensor::Device::from(wgpu_device), client: cube.client(), cube, adapter: info, limits })
+    }
+
+    /// Waits until all GPU work submitted from this thread (ours and Burn's) has finished.
+    pub fn sync(&self) -> Result<()> {
+        cubecl::future::block_on(self.client.sync()).map_err(|e| anyhow::anyhow!("GPU error: {e:?}"))
+    }
+}

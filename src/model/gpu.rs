@@ -1,0 +1,99 @@
+//! `#[repr(C)]` mirrors of the WGSL structs in shaders/shared/model.wgsl. Field order, types and
+//! padding must match naga's layout; `tests::layouts_match_wgsl` checks every field's offset.
+
+use bytemuck::{Pod, Zeroable};
+
+pub const JNT_FIXED: u32 = 0;
+pub const JNT_HINGE: u32 = 1;
+pub const JNT_SLIDE: u32 = 2;
+/// Mirrors WGSL `MAX_BODY`: the per-thread scratch size of the kernels.
+pub const MAX_BODY: usize = 16;
+
+/// Mirrors WGSL `Body`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Body {
+    pub pos: [f32; 4],
+    pub quat: [f32; 4],
+    pub axis: [f32; 4],
+    pub com_mass: [f32; 4],
+    pub inertia: [f32; 4],
+    pub inertia_off: [f32; 4],
+    pub parent: i32,
+    pub jnt_type: u32,
+    pub qpos_adr: u32,
+    pub dof_adr: u32,
+}
+
+/// Mirrors WGSL `Dims`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Dims {
+    pub n_env: u32,
+    pub n_body: u32,
+    pub nq: u32,
+    pub nv: u32,
+    pub body: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+}
+
+/// Geometry kinds of WGSL `Geom.kind`.
+pub const GEOM_BOX: u32 = 0;
+pub const GEOM_CAPSULE: u32 = 1;
+pub const GEOM_CYLINDER: u32 = 2;
+pub const GEOM_SPHERE: u32 = 3;
+/// Bits of WGSL `Geom.flags`.
+pub const GEOM_COLLIDE: u32 = 1;
+pub const GEOM_VISUAL: u32 = 2;
+
+/// Mirrors WGSL `Dof`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Dof {
+    pub range: [f32; 2],
+    pub armature: f32,
+    pub damping: f32,
+}
+
+/// Mirrors WGSL `Geom`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Geom {
+    pub pos: [f32; 4],
+    pub quat: [f32; 4],
+    pub size: [f32; 4],
+    pub rgba: [f32; 4],
+    pub body: u32,
+    pub kind: u32,
+    pub flags: u32,
+    pub pad0: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    include!(concat!(env!("OUT_DIR"), "/wgsl_layouts.rs"));
+
+    fn wgsl(name: &str) -> (u32, &'static [(&'static str, u32)]) {
+        let (_, size, fields) = WGSL_LAYOUTS.iter().find(|(n, ..)| *n == name).unwrap_or_else(|| panic!("no WGSL struct {name}"));
+        (*size, fields)
+    }
+
+    macro_rules! check {
+        ($ty:ty, $name:literal, [$($f:ident),*]) => {{
+            let (size, fields) = wgsl($name);
+            assert_eq!(std::mem::size_of::<$ty>() as u32, size, "size of {}", $name);
+            let rust: &[(&str, u32)] = &[$((stringify!($f), std::mem::offset_of!($ty, $f) as u32)),*];
+            assert_eq!(rust, fields, "fields of {}", $name);
+        }};
+    }
+
+    #[test]
+    fn layouts_match_wgsl() {
+        check!(super::Body, "Body", [pos, quat, axis, com_mass, inertia, inertia_off, parent, jnt_type, qpos_adr, dof_adr]);
+        check!(super::Dof, "Dof", [range, armature, damping]);
+        check!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
+        check!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);
+    }
+}

@@ -1,0 +1,77 @@
+//! Everything that varies per environment, as GPU buffers (row = environment, f32):
+//!
+//! | buffer   | shape              | meaning                                   | unit   |
+//! |----------|--------------------|-------------------------------------------|--------|
+//! | qpos     | (n_env, nq)        | joint positions                           | rad, m |
+//! | xpos     | (n_env, n_body, 3) | body origins in the world frame           | m      |
+//! | xquat    | (n_env, n_body, 4) | body orientations in the world frame      | wxyz   |
+//! | hand_jac | (n_env, 6, nv)     | Jacobian of the hand origin, linear first | m/rad  |
+
+use crate::gpu::Gpu;
+use crate::model::Model;
+use crate::model::gpu::Dims;
+use anyhow::Result;
+use burn::tensor::Tensor;
+use cubecl::server::Handle;
+
+pub struct State {
+    pub n_env: usize,
+    pub qpos: Handle,
+    pub xpos: Handle,
+    pub xquat: Handle,
+    pub hand_jac: Handle,
+    /// Launch sizes: for kinematics, and for the hand Jacobian (`body` = hand).
+    pub(super) dims: Handle,
+    pub(super) dims_hand: Handle,
+    shape: (usize, usize, usize),
+}
+
+/// A host copy of the kinematic outputs, laid out as the buffers are.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub xpos: Vec<f32>,
+    pub xquat: Vec<f32>,
+    pub hand_jacobian: Vec<f32>,
+}
+
+impl State {
+    pub(super) fn new(gpu: &Gpu, model: &Model, n_env: usize) -> Self {
+        let (nb, nq, nv) = (model.n_body(), model.nq, model.nv);
+        let dims = Dims { n_env: n_env as u32, n_body: nb as u32, nq: nq as u32, nv: nv as u32, body: 0, pad0: 0, pad1: 0, pad2: 0 };
+        let zeros = |n: usize| gpu.upload(&vec![0f32; n]);
+        Self {
+            n_env,
+            qpos: zeros(n_env * nq),
+            xpos: zeros(n_env * nb * 3),
+            xquat: zeros(n_env * nb * 4),
+            hand_jac: zeros(n_env * 6 * nv),
+            dims: gpu.upload(&[dims]),
+            dims_hand: gpu.upload(&[Dims { body: model.hand as u32, ..dims }]),
+            shape: (nb, nq, nv),
+        }
+    }
+
+    /// Sets every environment's qpos from a host array (n_env, nq).
+    pub fn set_qpos(&self, gpu: &Gpu, qpos: &[f32]) {
+        gpu.write(&self.qpos, qpos);
+    }
+
+    /// qpos as a Burn tensor (n_env, nq), sharing the buffer.
+    pub fn qpos_tensor(&self, gpu: &Gpu) -> Tensor<2> {
+        gpu.tensor(&self.qpos, [self.n_env, self.shape.1])
+    }
+
+    /// xpos as a Burn tensor (n_env, n_body, 3), sharing the buffer.
+    pub fn xpos_tensor(&self, gpu: &Gpu) -> Tensor<3> {
+        gpu.tensor(&self.xpos, [self.n_env, self.shape.0, 3])
+    }
+
+    /// The hand Jacobian as a Burn tensor (n_env, 6, nv), sharing the buffer.
+    pub fn hand_jac_tensor(&self, gpu: &Gpu) -> Tensor<3> {
+        gpu.tensor(&self.hand_jac, [self.n_env, 6, self.shape.2])
+    }
+
+    pub fn read(&self, gpu: &Gpu) -> Result<Frame> {
+        Ok(Frame { xpos: gpu.read(&self.xpos)?, xquat: gpu.read(&self.xquat)?, hand_jacobian: gpu.read(&self.hand_jac)? })
+    }
+}
