@@ -63,8 +63,10 @@ fn fail(map: &[Piece], loc: Option<naga::SourceLocation>, msg: &str, detail: &st
 }
 
 fn validate(map: &[Piece], src: &str) -> naga::Module {
+    // naga's own report counts lines of the assembled source; say so, the first line maps them back.
+    let label = format!("{} with its includes", map.last().map(|p| p.file.display().to_string()).unwrap_or_default());
     let module = naga::front::wgsl::parse_str(src)
-        .unwrap_or_else(|e| fail(map, e.location(src), e.message(), &e.emit_to_string(src)));
+        .unwrap_or_else(|e| fail(map, e.location(src), e.message(), &e.emit_to_string_with_path(src, &label)));
     let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
     if let Err(e) = v.validate(&module) {
         let mut msg = e.as_inner().to_string();
@@ -73,7 +75,7 @@ fn validate(map: &[Piece], src: &str) -> naga::Module {
             write!(msg, ": {s}").unwrap();
             source = s.source();
         }
-        fail(map, e.location(src), &msg, &e.emit_to_string(src));
+        fail(map, e.location(src), &msg, &e.emit_to_string_with_path(src, &label));
     }
     module
 }

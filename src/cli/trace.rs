@@ -1,10 +1,12 @@
 //! `grasp-gpu trace --input IN.json --output OUT.json`: runs configurations through the engine and
 //! writes what a comparison with another simulator needs. The format is a public contract:
 //!
+//! ```text
 //!     IN  = {"envs": [{"qpos": [9], "qvel": [9]?, "box_pos": [3]?, "box_quat": [4]?, "ctrl": [[9], ...]?}, ...]}
 //!     OUT = {"envs": [{"hand_jacobian": [[9] x 6, linear rows first],
 //!                      "steps": [{"qpos": [9], "qvel": [9],
 //!                                 "links": {"hand"|"left_finger"|"right_finger"|"box": {"pos": [3], "quat": [4]}}}]}]}
+//! ```
 //!
 //! `steps[0]` is the initial state, then one entry per control step. Extra keys are allowed in and out.
 

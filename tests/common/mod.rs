@@ -1,0 +1,51 @@
+//! Shared by the integration tests: a seeded generator, the default model and random configurations.
+#![allow(dead_code)] // each test binary uses its own subset
+
+use grasp_gpu::config::Config;
+use grasp_gpu::model::Model;
+
+/// SplitMix64: small, seeded, reproducible.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * ((self.next_u64() >> 40) as f32 / (1u64 << 24) as f32)
+    }
+}
+
+pub fn model() -> Model {
+    Model::load(&Config::default().robot).expect("the default robot loads")
+}
+
+/// `n` configurations (n, nq) uniform within the joint ranges.
+pub fn random_qpos(model: &Model, n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = Rng(seed);
+    (0..n).flat_map(|_| model.dofs.iter().map(|d| d.range).collect::<Vec<_>>()).map(|[lo, hi]| rng.uniform(lo, hi)).collect()
+}
+
+/// Largest |a - b| over two equally long slices; NaN anywhere counts as infinitely far.
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x - y).abs() }).fold(0.0, f32::max)
+}
+
+/// Angle (rad) of the rotation between two unit quaternions (w, x, y, z), whatever their signs.
+pub fn rotation_angle(a: [f64; 4], b: [f64; 4]) -> f64 {
+    // vector part of conj(a) * b: its norm is sin(angle / 2), well conditioned for small angles
+    let v = [
+        a[0] * b[1] - b[0] * a[1] - (a[2] * b[3] - a[3] * b[2]),
+        a[0] * b[2] - b[0] * a[2] - (a[3] * b[1] - a[1] * b[3]),
+        a[0] * b[3] - b[0] * a[3] - (a[1] * b[2] - a[2] * b[1]),
+    ];
+    let s = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if s.is_nan() { f64::INFINITY } else { 2.0 * s.min(1.0).asin() }
+}
