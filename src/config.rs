@@ -12,6 +12,74 @@ pub const DEFAULT_CONFIG: &str = "configs/grasp.toml";
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub robot: RobotConfig,
+    pub sim: SimConfig,
+    pub control: ControlConfig,
+    pub ik: IkConfig,
+}
+
+/// Damped-least-squares IK of the hand: the per-step action IK and the full solve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IkConfig {
+    /// lambda in dq = J^T (J J^T + lambda^2 I)^-1 dx.
+    pub damping: f32,
+    /// Full solve: iteration cap, and the errors below which it has converged (m, rad).
+    pub max_iter: u32,
+    pub pos_tol: f32,
+    pub rot_tol: f32,
+}
+
+impl Default for IkConfig {
+    fn default() -> Self {
+        Self { damping: 0.01, max_iter: 100, pos_tol: 1e-3, rot_tol: 0.01 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Control step (s).
+    pub dt: f32,
+    /// Physics substeps per control step.
+    pub substeps: u32,
+    /// m/s^2, world frame.
+    pub gravity: [f32; 3],
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self { dt: 0.01, substeps: 2, gravity: [0.0, 0.0, -9.81] }
+    }
+}
+
+/// PD position control, one entry per dof (7 arm joints, then the 2 fingers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Position gains (N m/rad or N/m).
+    pub kp: Vec<f32>,
+    /// Velocity gains (N m s/rad or N s/m).
+    pub kv: Vec<f32>,
+    /// Symmetric force limits (N m or N).
+    pub force_limit: Vec<f32>,
+    /// Action (6: hand delta position, delta rotation) -> metres and radians.
+    pub action_scale: f32,
+    /// Finger joint targets (m).
+    pub gripper_open: f32,
+    pub gripper_closed: f32,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            kp: vec![4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0, 100.0, 100.0],
+            kv: vec![450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0, 10.0, 10.0],
+            force_limit: vec![87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0, 100.0, 100.0],
+            action_scale: 0.05,
+            gripper_open: 0.04,
+            gripper_closed: 0.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -52,7 +120,22 @@ impl Config {
     }
 
     pub fn from_toml(text: &str) -> Result<Self> {
-        Ok(toml::from_str(text)?)
+        let cfg: Self = toml::from_str(text)?;
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    /// Values no simulation can run with.
+    fn check(&self) -> Result<()> {
+        let s = &self.sim;
+        if !(s.dt > 0.0 && s.dt.is_finite()) || s.substeps == 0 {
+            bail!("sim.dt must be > 0 and sim.substeps >= 1 (got {} and {})", s.dt, s.substeps);
+        }
+        let c = &self.control;
+        if c.kp.len() != c.kv.len() || c.kp.len() != c.force_limit.len() {
+            bail!("control.kp, control.kv and control.force_limit must have one entry per dof (got {}, {}, {})", c.kp.len(), c.kv.len(), c.force_limit.len());
+        }
+        Ok(())
     }
 
     pub fn to_toml(&self) -> String {

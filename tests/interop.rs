@@ -5,6 +5,7 @@ mod common;
 
 use burn::tensor::{Tensor, TensorData};
 use common::{max_abs_diff, model, random_qpos};
+use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
 use grasp_gpu::sim::Sim;
 
@@ -18,7 +19,7 @@ fn cpu_xpos(sim: &Sim, qpos: &[f32]) -> Vec<f32> {
 
 #[test]
 fn burn_tensor_aliases_the_buffer_a_kernel_writes() {
-    let sim = Sim::from_model(model()).unwrap();
+    let sim = Sim::from_model(model(), &Config::default()).unwrap();
     let n = 256;
     let state = sim.state(n);
     // The tensor is made before the kernel runs: if Burn held a copy, it would never see the output.
@@ -29,7 +30,7 @@ fn burn_tensor_aliases_the_buffer_a_kernel_writes() {
         state.set_qpos(sim.gpu, &qpos);
         sim.forward(&state);
         // A Burn op on the kernel's output, then one readback of Burn's result.
-        let doubled = (xpos.clone() * 2.0).into_data().to_vec::<f32>().unwrap();
+        let doubled = (xpos.clone() * 2.0).into_data().try_to_vec::<f32>().unwrap();
         let want: Vec<f32> = cpu_xpos(&sim, &qpos).iter().map(|x| x * 2.0).collect();
         assert!(max_abs_diff(&doubled, &want) < 2e-5, "seed {seed}");
     }
@@ -37,7 +38,7 @@ fn burn_tensor_aliases_the_buffer_a_kernel_writes() {
 
 #[test]
 fn kernel_reads_a_burn_tensor_in_place() {
-    let sim = Sim::from_model(model()).unwrap();
+    let sim = Sim::from_model(model(), &Config::default()).unwrap();
     let m = &sim.model;
     let n = 256;
     let base = random_qpos(m, n, 3);
@@ -46,7 +47,7 @@ fn kernel_reads_a_burn_tensor_in_place() {
     let dev = &sim.gpu.device;
     let t = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [n, m.nq]), dev);
     let qpos_t = t(&base) * 0.75 + t(&mid) * 0.25;
-    let qpos_host = qpos_t.clone().into_data().to_vec::<f32>().unwrap();
+    let qpos_host = qpos_t.clone().into_data().try_to_vec::<f32>().unwrap();
 
     let mut state = sim.state(n);
     state.qpos = sim.gpu.handle(qpos_t);

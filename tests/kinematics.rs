@@ -3,6 +3,7 @@
 mod common;
 
 use common::{max_abs_diff, model, random_qpos, rotation_angle};
+use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
 use grasp_gpu::sim::{Sim, State};
 
@@ -17,7 +18,7 @@ fn poison(sim: &Sim, s: &State) {
 
 #[test]
 fn gpu_matches_cpu_twin_on_4096_random_configurations() {
-    let sim = Sim::from_model(model()).unwrap();
+    let sim = Sim::from_model(model(), &Config::default()).unwrap();
     let m = &sim.model;
     let n = 4096;
     let qpos = random_qpos(m, n, 7);
@@ -63,7 +64,7 @@ fn gpu_kinematics_match_mujoco_goldens() {
     // tests/data/kinematics_golden.json: tools/mujoco_ref.py goldens, MuJoCo on the reference model.
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/kinematics_golden.json")).unwrap();
     let golden: Golden = serde_json::from_str(&text).unwrap();
-    let sim = Sim::from_model(model()).unwrap();
+    let sim = Sim::from_model(model(), &Config::default()).unwrap();
     let m = &sim.model;
     let n = golden.cases.len();
     assert!(n >= 32, "golden file too small");

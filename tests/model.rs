@@ -2,7 +2,7 @@
 
 mod common;
 
-use grasp_gpu::config::RobotConfig;
+use grasp_gpu::config::Config;
 use grasp_gpu::model::Model;
 use grasp_gpu::model::gpu::{JNT_FIXED, JNT_HINGE, JNT_SLIDE};
 
@@ -23,13 +23,15 @@ fn shipped_urdf_is_the_panda_tree() {
     assert_eq!(m.dofs[3].range, [-3.0718, -0.0698]);
     assert_eq!(m.dofs[7].range, [0.0, 0.04]);
     assert!(m.dofs.iter().all(|d| d.armature == 0.1 && d.damping == 1.0));
+    assert_eq!((m.dofs[0].kp, m.dofs[4].kv, m.dofs[8].force_limit), (4500.0, 200.0, 100.0));
     assert!(m.geoms.iter().any(|g| g.body == m.left_finger as u32), "finger pads");
 }
 
 fn load_text(name: &str, urdf: &str) -> String {
     let path = std::env::temp_dir().join(format!("grasp-gpu-model-{}-{name}.urdf", std::process::id()));
     std::fs::write(&path, urdf).unwrap();
-    let cfg = RobotConfig { urdf: path, ..RobotConfig::default() };
+    let mut cfg = Config::default();
+    cfg.robot.urdf = path;
     format!("{:#}", Model::load(&cfg).unwrap_err())
 }
 
@@ -39,7 +41,8 @@ fn shipped() -> String {
 
 #[test]
 fn missing_file_names_the_path() {
-    let cfg = RobotConfig { urdf: "/nonexistent/robot.urdf".into(), ..RobotConfig::default() };
+    let mut cfg = Config::default();
+    cfg.robot.urdf = "/nonexistent/robot.urdf".into();
     let e = format!("{:#}", Model::load(&cfg).unwrap_err());
     assert!(e.contains("/nonexistent/robot.urdf"), "{e}");
 }

@@ -1,13 +1,20 @@
 #!/usr/bin/env python3
 """MuJoCo as the reference for grasp-gpu (pip install mujoco).
 
-  mujoco_ref.py goldens [--n 64] [--seed 0] [--out tests/data/kinematics_golden.json]
-      random configurations within joint ranges -> poses of hand, left_finger, right_finger and the
-      6 x 9 hand Jacobian (linear rows first), the kinematics golden file of the Rust tests.
-  mujoco_ref.py sample --n 100 [--seed 1] --out IN.json
-      a `grasp-gpu trace` input of random configurations within joint ranges.
+  mujoco_ref.py goldens [--n 64] [--seed 0]
+      tests/data/kinematics_golden.json: random configurations within joint ranges -> poses of hand,
+      left_finger, right_finger and the 6 x 9 hand Jacobian (linear rows first);
+      tests/data/dynamics_golden.json: mass matrix and bias forces at random states, and PD
+      trajectories (1 s) from the default pose towards random reachable targets.
+  mujoco_ref.py sample --n 100 [--seed 1] [--steps K] --out IN.json
+      a `grasp-gpu trace` input: random configurations within joint ranges, or with --steps K, PD
+      trajectories of K control steps from the default pose towards random reachable targets.
   mujoco_ref.py trace IN.json OUT.json
-      the reference's answer to a `grasp-gpu trace` input, in the same OUT format (kinematics only).
+      the reference's answer to a `grasp-gpu trace` input, in the same OUT format.
+
+The PD model is the reference model with the menagerie's finger tendon, equality and actuators
+replaced by one PD position actuator per dof with configs/grasp.toml's gains, force limits and
+control ranges = joint ranges, the implicitfast integrator at dt / substeps, contacts off.
   mujoco_ref.py compare OURS.json REF.json [--tol 1e-4]
       the largest position, rotation and Jacobian differences; exit 1 when any exceeds --tol.
 
@@ -17,13 +24,20 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
+import tomllib
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 MODEL = os.path.join(HERE, "..", "..", "shared", "reference", "panda_nomesh.xml")
+DATA = os.path.join(HERE, "..", "tests", "data")
 LINKS = ("hand", "left_finger", "right_finger")
+
+
+CONFIG = os.path.join(HERE, "..", "configs", "grasp.toml")
+DEFAULT_QPOS = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04]
 
 
 def load():
@@ -32,6 +46,61 @@ def load():
     model = mujoco.MjModel.from_xml_path(MODEL)
     assert model.nq == 9 and model.nv == 9, (model.nq, model.nv)
     return mujoco, model, mujoco.MjData(model)
+
+
+def load_pd():
+    """The reference model driven as SPEC drives it: one PD actuator per dof (gains from our config)."""
+    import mujoco
+
+    with open(CONFIG, "rb") as f:
+        cfg = tomllib.load(f)
+    sim, ctl = cfg["sim"], cfg["control"]
+    xml = open(MODEL).read()
+    for tag in ("tendon", "equality", "actuator", "keyframe"):
+        xml = re.sub(r"<%s>.*?</%s>" % (tag, tag), "", xml, flags=re.S)
+    joints = ["joint%d" % i for i in range(1, 8)] + ["finger_joint1", "finger_joint2"]
+    base = mujoco.MjModel.from_xml_path(MODEL)
+    acts = "".join(
+        '<general joint="%s" biastype="affine" gainprm="%r" biasprm="0 %r %r" forcerange="%r %r" ctrlrange="%r %r"/>'
+        % (j, kp, -kp, -kv, -fl, fl, float(lo), float(hi))
+        for j, kp, kv, fl, (lo, hi) in zip(joints, ctl["kp"], ctl["kv"], ctl["force_limit"], base.jnt_range))
+    xml = xml.replace("</mujoco>", "<actuator>%s</actuator></mujoco>" % acts)
+    h = sim["dt"] / sim["substeps"]
+    xml = xml.replace('<option integrator="implicitfast" />',
+                      '<option integrator="implicitfast" timestep="%r" gravity="%r %r %r"><flag contact="disable"/></option>'
+                      % ((h,) + tuple(sim["gravity"])))
+    model = mujoco.MjModel.from_xml_string(xml, {})
+    assert model.nu == 9 and model.opt.timestep == h
+    return mujoco, model, mujoco.MjData(model), sim["substeps"]
+
+
+def random_targets(model, rng, n):
+    """Joint targets well inside the ranges (10% margin), so joint limits stay inactive."""
+    lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+    pad = 0.1 * (hi - lo)
+    return [list(map(float, rng.uniform(lo + pad, hi - pad))) for _ in range(n)]
+
+
+def rollout(mujoco, model, data, substeps, qpos, qvel, ctrl_rows):
+    """steps[0] = initial state, then one entry per control step (links as in `trace`)."""
+    mujoco.mj_resetData(model, data)
+    data.qpos[:] = qpos
+    data.qvel[:] = qvel
+    steps = []
+
+    def record():
+        mujoco.mj_kinematics(model, data)
+        links = {n: {"pos": data.xpos[model.body(n).id].tolist(), "quat": data.xquat[model.body(n).id].tolist()}
+                 for n in LINKS}
+        steps.append({"qpos": data.qpos.tolist(), "qvel": data.qvel.tolist(), "links": links})
+
+    record()
+    for row in ctrl_rows:
+        data.ctrl[:] = row
+        for _ in range(substeps):
+            mujoco.mj_step(model, data)
+        record()
+    return steps
 
 
 def sample(model, rng, n):
@@ -63,26 +132,50 @@ def cmd_goldens(a):
         cases.append({"qpos": q, "links": links, "hand_jacobian": jac})
     doc = {"source": "MuJoCo %s on panda_nomesh.xml (tools/mujoco_ref.py goldens --n %d --seed %d)"
            % (mujoco.__version__, a.n, a.seed), "cases": cases}
-    with open(a.out, "w") as f:
+    with open(os.path.join(DATA, "kinematics_golden.json"), "w") as f:
         json.dump(doc, f, indent=1)
+
+    mujoco, model, data, substeps = load_pd()
+    mass = []
+    for q in sample(model, rng, 32):
+        data.qpos[:] = q
+        data.qvel[:] = rng.uniform(-1.0, 1.0, model.nv)
+        mujoco.mj_forward(model, data)
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        mass.append({"qpos": q, "qvel": data.qvel.tolist(), "qM": full.tolist(), "qfrc_bias": data.qfrc_bias.tolist()})
+    trajs = []
+    for target in random_targets(model, rng, 20):
+        steps = rollout(mujoco, model, data, substeps, DEFAULT_QPOS, [0.0] * 9, [target] * 100)
+        trajs.append({"qpos0": DEFAULT_QPOS, "ctrl": target, "qpos": [s["qpos"] for s in steps],
+                      "hand_pos": [s["links"]["hand"]["pos"] for s in steps]})
+    doc = {"source": "MuJoCo %s on panda_nomesh.xml with per-dof PD actuators (tools/mujoco_ref.py goldens --seed %d)"
+           % (mujoco.__version__, a.seed), "mass": mass, "trajectories": trajs}
+    with open(os.path.join(DATA, "dynamics_golden.json"), "w") as f:
+        json.dump(doc, f)
 
 
 def cmd_sample(a):
     _, model, _ = load()
     rng = np.random.default_rng(a.seed)
+    if a.steps:
+        envs = [{"qpos": DEFAULT_QPOS, "ctrl": [t] * a.steps} for t in random_targets(model, rng, a.n)]
+    else:
+        envs = [{"qpos": q} for q in sample(model, rng, a.n)]
     with open(a.out, "w") as f:
-        json.dump({"envs": [{"qpos": q} for q in sample(model, rng, a.n)]}, f)
+        json.dump({"envs": envs}, f)
 
 
 def cmd_trace(a):
     mujoco, model, data = load()
+    _, pd, pd_data, substeps = load_pd()
     with open(a.input) as f:
         inp = json.load(f)
     envs = []
     for env in inp["envs"]:
-        links, jac = evaluate(mujoco, model, data, env["qpos"])
-        step = {"qpos": list(env["qpos"]), "qvel": [0.0] * 9, "links": links}
-        envs.append({"hand_jacobian": jac, "steps": [step]})
+        _, jac = evaluate(mujoco, model, data, env["qpos"])
+        steps = rollout(mujoco, pd, pd_data, substeps, env["qpos"], env.get("qvel", [0.0] * 9), env.get("ctrl", []))
+        envs.append({"hand_jacobian": jac, "steps": steps})
     with open(a.output, "w") as f:
         json.dump({"envs": envs}, f)
 
@@ -103,16 +196,20 @@ def cmd_compare(a):
         ref = json.load(f)["envs"]
     if len(ours) != len(ref):
         sys.exit("env counts differ: %d vs %d" % (len(ours), len(ref)))
-    dpos = drot = djac = 0.0
+    dpos = drot = djac = dq = 0.0
     for eo, er in zip(ours, ref):
         djac = max(djac, float(np.abs(np.array(eo["hand_jacobian"]) - np.array(er["hand_jacobian"])).max()))
+        if len(eo["steps"]) != len(er["steps"]):
+            sys.exit("step counts differ: %d vs %d" % (len(eo["steps"]), len(er["steps"])))
         for so, sr in zip(eo["steps"], er["steps"]):
+            dq = max(dq, float(np.abs(np.array(so["qpos"]) - np.array(sr["qpos"])).max()))
             for name in LINKS:
                 lo, lr = so["links"][name], sr["links"][name]
                 dpos = max(dpos, float(np.abs(np.array(lo["pos"]) - np.array(lr["pos"])).max()))
                 drot = max(drot, rot_angle(lo["quat"], lr["quat"]))
-    print("envs %d  max |dpos| %.3g m  max rotation %.3g rad  max |dJ| %.3g" % (len(ours), dpos, drot, djac))
-    if max(dpos, drot, djac) > a.tol:
+    print("envs %d  steps %d  max |dqpos| %.3g  max |dpos| %.3g m  max rotation %.3g rad  max |dJ| %.3g"
+          % (len(ours), len(ours[0]["steps"]), dq, dpos, drot, djac))
+    if max(dpos, drot, djac) > a.tol or dq > a.qtol:
         sys.exit(1)
 
 
@@ -122,10 +219,11 @@ def main():
     g = sub.add_parser("goldens")
     g.add_argument("--n", type=int, default=64)
     g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--out", default=os.path.join(HERE, "..", "tests", "data", "kinematics_golden.json"))
+
     s = sub.add_parser("sample")
     s.add_argument("--n", type=int, default=100)
     s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--steps", type=int, default=0)
     s.add_argument("--out", required=True)
     t = sub.add_parser("trace")
     t.add_argument("input")
@@ -133,7 +231,8 @@ def main():
     c = sub.add_parser("compare")
     c.add_argument("ours")
     c.add_argument("ref")
-    c.add_argument("--tol", type=float, default=1e-4)
+    c.add_argument("--tol", type=float, default=1e-4, help="link position (m), rotation (rad), Jacobian")
+    c.add_argument("--qtol", type=float, default=1e-3, help="qpos (rad, m)")
     a = p.parse_args()
     {"goldens": cmd_goldens, "sample": cmd_sample, "trace": cmd_trace, "compare": cmd_compare}[a.cmd](a)
 

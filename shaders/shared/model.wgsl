@@ -7,6 +7,7 @@ const JNT_SLIDE: u32 = 2u;
 
 // Largest tree a kernel handles (per-thread scratch arrays); the model loader enforces it.
 const MAX_BODY: u32 = 16u;
+const MAX_DOF: u32 = 16u;
 
 // One body (link) in tree order: parents come before children. Frame at q = 0 relative to the parent.
 struct Body {
@@ -22,11 +23,33 @@ struct Body {
     dof_adr: u32,           // first dof (qvel slot) of the joint (unused for JNT_FIXED)
 }
 
-// One degree of freedom (a qvel slot).
+// One degree of freedom (a qvel slot) and its PD position actuator.
 struct Dof {
-    range: vec2<f32>, // joint limits (rad or m); lower > upper means unlimited
-    armature: f32,    // rotor inertia added to the mass matrix diagonal (kg m^2 or kg)
-    damping: f32,     // viscous damping (N m s/rad or N s/m)
+    range: vec2<f32>,  // joint limits (rad or m); lower > upper means unlimited
+    armature: f32,     // rotor inertia added to the mass matrix diagonal (kg m^2 or kg)
+    damping: f32,      // viscous damping (N m s/rad or N s/m)
+    kp: f32,           // actuator position gain (N m/rad or N/m)
+    kv: f32,           // actuator velocity gain (N m s/rad or N s/m)
+    force_limit: f32,  // |actuator force| bound (N m or N); 0 = unbounded
+    pad0: f32,
+}
+
+// Physics options.
+struct Opt {
+    gravity: vec3<f32>, // m/s^2
+    timestep: f32,      // one substep (s)
+}
+
+// IK options: the action step (ik.wgsl) and the full solve (ik_solve.wgsl).
+struct IkOpt {
+    damping: f32,       // lambda of damped least squares
+    action_scale: f32,  // action -> (m, rad) of hand motion
+    gripper: f32,       // finger target of the action step (m)
+    max_iter: u32,      // full solve: iteration cap
+    pos_tol: f32,       // full solve: converged below this position error (m)
+    rot_tol: f32,       // full solve: ... and this rotation error (rad)
+    finger0: u32,       // dofs of the two fingers (take `gripper`, not IK)
+    finger1: u32,
 }
 
 const GEOM_BOX: u32 = 0u;      // size.xyz: half extents

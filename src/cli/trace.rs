@@ -44,9 +44,6 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let sim = Sim::new(cfg)?;
     let (nq, nv) = (sim.model.nq, sim.model.nv);
     let envs = parse(&text, nq, nv).with_context(|| format!("invalid trace input {}", args.input.display()))?;
-    if envs.iter().any(|e| !e.ctrl.is_empty()) {
-        bail!("`ctrl` steps need the dynamics stage, which this build does not have yet; give no `ctrl` (kinematics only)");
-    }
     let out = trace(&sim, &envs)?;
     let tmp = args.output.with_extension("json.partial");
     std::fs::write(&tmp, serde_json::to_string(&out)?).with_context(|| format!("cannot write {}", tmp.display()))?;
@@ -55,38 +52,50 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     Ok(())
 }
 
-/// Runs the kinematics of every environment at once on the GPU and lays the results out as OUT.
+/// Runs every environment at once on the GPU: the initial state, then one control step per `ctrl` row.
+/// An environment whose `ctrl` ends early holds its last targets while the others go on; its
+/// `steps` stop at its own length.
 fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
-    let qpos: Vec<f32> = envs.iter().flat_map(|e| e.qpos.iter().copied()).collect();
-    let state = sim.state(envs.len());
-    state.set_qpos(sim.gpu, &qpos);
-    sim.forward(&state);
-    let frame = state.read(sim.gpu)?;
     let m = &sim.model;
-    let (nb, nv) = (m.n_body(), m.nv);
-    let link = |env: usize, b: usize| {
-        let o = env * nb + b;
-        json!({"pos": &frame.xpos[o * 3..o * 3 + 3], "quat": &frame.xquat[o * 4..o * 4 + 4]})
-    };
+    let (nb, nq, nv) = (m.n_body(), m.nq, m.nv);
+    let cat = |f: &dyn Fn(&EnvIn) -> &[f32]| envs.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
+    let state = sim.state(envs.len());
+    state.set_qpos(sim.gpu, &cat(&|e| &e.qpos));
+    state.set_qvel(sim.gpu, &cat(&|e| &e.qvel));
+    sim.forward(&state);
+    let mut frames = vec![state.read(sim.gpu)?];
+    let n_steps = envs.iter().map(|e| e.ctrl.len()).max().unwrap_or(0);
+    for k in 0..n_steps {
+        state.set_ctrl(sim.gpu, &cat(&|e| e.ctrl.get(k).or(e.ctrl.last()).map_or(&e.qpos[..], |c| &c[..])));
+        sim.step(&state);
+        frames.push(state.read(sim.gpu)?);
+    }
+
     let out: Vec<Value> = envs
         .iter()
         .enumerate()
         .map(|(i, e)| {
-            let jac = &frame.hand_jacobian[i * 6 * nv..(i + 1) * 6 * nv];
-            let rows: Vec<&[f32]> = jac.chunks(nv).collect();
-            json!({
-                "hand_jacobian": rows,
-                "steps": [{
-                    "qpos": e.qpos,
-                    "qvel": e.qvel,
-                    "links": {
-                        "hand": link(i, m.hand),
-                        "left_finger": link(i, m.left_finger),
-                        "right_finger": link(i, m.right_finger),
-                        "box": {"pos": e.box_pos, "quat": e.box_quat},
-                    },
-                }],
-            })
+            let link = |f: &crate::sim::Frame, b: usize| {
+                let o = i * nb + b;
+                json!({"pos": &f.xpos[o * 3..o * 3 + 3], "quat": &f.xquat[o * 4..o * 4 + 4]})
+            };
+            let steps: Vec<Value> = frames[..=e.ctrl.len()]
+                .iter()
+                .map(|f| {
+                    json!({
+                        "qpos": &f.qpos[i * nq..(i + 1) * nq],
+                        "qvel": &f.qvel[i * nv..(i + 1) * nv],
+                        "links": {
+                            "hand": link(f, m.hand),
+                            "left_finger": link(f, m.left_finger),
+                            "right_finger": link(f, m.right_finger),
+                            "box": {"pos": e.box_pos, "quat": e.box_quat},
+                        },
+                    })
+                })
+                .collect();
+            let jac = &frames[0].hand_jacobian[i * 6 * nv..(i + 1) * 6 * nv];
+            json!({ "hand_jacobian": jac.chunks(nv).collect::<Vec<_>>(), "steps": steps })
         })
         .collect();
     Ok(json!({ "envs": out }))

@@ -1,6 +1,10 @@
 //! Plain-Rust twins of the shader stages: same inputs, same outputs, same f32 arithmetic, one thread.
 //! They are the reference the GPU kernels are tested against, and the baseline of the benchmarks.
 
+pub mod dynamics;
+pub mod ik;
 pub mod jacobian;
 pub mod kinematics;
+pub mod linalg;
 pub mod math;
+pub mod tree;

@@ -8,6 +8,8 @@ pub const JNT_HINGE: u32 = 1;
 pub const JNT_SLIDE: u32 = 2;
 /// Mirrors WGSL `MAX_BODY`: the per-thread scratch size of the kernels.
 pub const MAX_BODY: usize = 16;
+/// Mirrors WGSL `MAX_DOF`.
+pub const MAX_DOF: usize = 16;
 
 /// Mirrors WGSL `Body`.
 #[repr(C)]
@@ -55,6 +57,32 @@ pub struct Dof {
     pub range: [f32; 2],
     pub armature: f32,
     pub damping: f32,
+    pub kp: f32,
+    pub kv: f32,
+    pub force_limit: f32,
+    pub pad0: f32,
+}
+
+/// Mirrors WGSL `Opt`: physics options of one launch.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Opt {
+    pub gravity: [f32; 3],
+    pub timestep: f32,
+}
+
+/// Mirrors WGSL `IkOpt`: the options of both IK stages.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct IkOpt {
+    pub damping: f32,
+    pub action_scale: f32,
+    pub gripper: f32,
+    pub max_iter: u32,
+    pub pos_tol: f32,
+    pub rot_tol: f32,
+    pub finger0: u32,
+    pub finger1: u32,
 }
 
 /// Mirrors WGSL `Geom`.
@@ -92,7 +120,9 @@ mod tests {
     #[test]
     fn layouts_match_wgsl() {
         check!(super::Body, "Body", [pos, quat, axis, com_mass, inertia, inertia_off, parent, jnt_type, qpos_adr, dof_adr]);
-        check!(super::Dof, "Dof", [range, armature, damping]);
+        check!(super::Dof, "Dof", [range, armature, damping, kp, kv, force_limit, pad0]);
+        check!(super::Opt, "Opt", [gravity, timestep]);
+        check!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
         check!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
         check!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);
     }

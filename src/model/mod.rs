@@ -5,7 +5,7 @@ pub mod gpu;
 pub mod math;
 mod urdf;
 
-use crate::config::RobotConfig;
+use crate::config::Config;
 use anyhow::{Context, Result, bail};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -90,14 +90,15 @@ pub struct Model {
 }
 
 impl Model {
-    /// Loads the URDF named by the config and flattens it.
-    pub fn load(cfg: &RobotConfig) -> Result<Self> {
-        let path = crate::config::resolve(&cfg.urdf).context("cannot load the robot")?;
+    /// Loads the URDF named by the config and flattens it with the config's joint and PD numbers.
+    pub fn load(cfg: &Config) -> Result<Self> {
+        let path = crate::config::resolve(&cfg.robot.urdf).context("cannot load the robot")?;
         let desc = urdf::load(&path)?;
         Self::from_desc(desc, cfg).with_context(|| format!("robot {}", path.display()))
     }
 
-    pub fn from_desc(desc: RobotDesc, cfg: &RobotConfig) -> Result<Self> {
+    pub fn from_desc(desc: RobotDesc, config: &Config) -> Result<Self> {
+        let (cfg, ctl) = (&config.robot, &config.control);
         if desc.bodies.len() > gpu::MAX_BODY {
             bail!("{} links, more than the {} the kernels handle", desc.bodies.len(), gpu::MAX_BODY);
         }
@@ -115,7 +116,19 @@ impl Model {
                 None => (gpu::JNT_FIXED, [0.0; 3], 0),
                 Some(j) => {
                     let range = j.range.map_or([1.0, -1.0], |r| [r[0] as f32, r[1] as f32]);
-                    dofs.push(gpu::Dof { range, armature: cfg.armature, damping: cfg.damping });
+                    let d = dofs.len();
+                    if d >= ctl.kp.len() {
+                        bail!("joint '{}' is dof {d}, but control.kp/kv/force_limit have {} entries", j.name, ctl.kp.len());
+                    }
+                    dofs.push(gpu::Dof {
+                        range,
+                        armature: cfg.armature,
+                        damping: cfg.damping,
+                        kp: ctl.kp[d],
+                        kv: ctl.kv[d],
+                        force_limit: ctl.force_limit[d],
+                        pad0: 0.0,
+                    });
                     let kind = match j.kind {
                         JointKind::Hinge => gpu::JNT_HINGE,
                         JointKind::Slide => gpu::JNT_SLIDE,
@@ -158,6 +171,9 @@ impl Model {
             }
         }
         let nv = dofs.len();
+        if nv > gpu::MAX_DOF || nv != ctl.kp.len() {
+            bail!("{nv} dofs: the kernels handle up to {} and control.kp/kv/force_limit must have one entry each ({} given)", gpu::MAX_DOF, ctl.kp.len());
+        }
         Ok(Self { desc, bodies, dofs, geoms, nq: nv, nv, hand, left_finger, right_finger })
     }
 

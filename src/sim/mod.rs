@@ -1,6 +1,8 @@
 //! The engine: per-environment state on the GPU and one dispatcher per shader stage. Knows nothing of
 //! grasping.
 
+mod dynamics;
+mod ik;
 mod jacobian;
 mod kinematics;
 mod pipeline;
@@ -11,6 +13,7 @@ pub use state::{Frame, State};
 use crate::config::Config;
 use crate::gpu::Gpu;
 use crate::model::Model;
+use crate::model::gpu::{IkOpt, Opt};
 use anyhow::Result;
 use cubecl::server::Handle;
 
@@ -19,20 +22,47 @@ use cubecl::server::Handle;
 pub struct Sim {
     pub gpu: &'static Gpu,
     pub model: Model,
-    /// (n_body) Body: the model, read-only, shared by all environments.
+    pub opt: Opt,
+    pub ik_opt: IkOpt,
+    /// Physics substeps per control step.
+    pub substeps: u32,
+    /// Read-only, shared by all environments: (n_body) Body, (nv) Dof, Opt, IkOpt.
     bodies: Handle,
+    dofs: Handle,
+    opt_buf: Handle,
+    ik_opt_buf: Handle,
 }
 
 impl Sim {
     pub fn new(cfg: &Config) -> Result<Self> {
-        let model = Model::load(&cfg.robot)?;
-        Self::from_model(model)
+        Self::from_model(Model::load(cfg)?, cfg)
     }
 
-    pub fn from_model(model: Model) -> Result<Self> {
+    pub fn from_model(model: Model, cfg: &Config) -> Result<Self> {
         let gpu = Gpu::get()?;
-        let bodies = gpu.upload(&model.bodies);
-        Ok(Self { gpu, model, bodies })
+        let opt = Opt { gravity: cfg.sim.gravity, timestep: cfg.sim.dt / cfg.sim.substeps as f32 };
+        let finger = |b: usize| model.desc.bodies[b].joint.as_ref().map_or(u32::MAX, |_| model.bodies[b].dof_adr);
+        let ik_opt = IkOpt {
+            damping: cfg.ik.damping,
+            action_scale: cfg.control.action_scale,
+            gripper: cfg.control.gripper_open,
+            max_iter: cfg.ik.max_iter,
+            pos_tol: cfg.ik.pos_tol,
+            rot_tol: cfg.ik.rot_tol,
+            finger0: finger(model.left_finger),
+            finger1: finger(model.right_finger),
+        };
+        Ok(Self {
+            gpu,
+            bodies: gpu.upload(&model.bodies),
+            dofs: gpu.upload(&model.dofs),
+            opt_buf: gpu.upload(&[opt]),
+            ik_opt_buf: gpu.upload(&[ik_opt]),
+            model,
+            opt,
+            ik_opt,
+            substeps: cfg.sim.substeps,
+        })
     }
 
     /// A state for `n_env` environments, at qpos = 0 until set.

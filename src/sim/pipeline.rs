@@ -1,11 +1,19 @@
-//! The order of the stages. `forward` is what every later step starts from: poses, then the
-//! Jacobian the IK needs. A fixed list of dispatches, no readback.
+//! The order of the stages: each entry point is a fixed list of dispatches, with no readback.
 
 use super::{Sim, State};
 
 impl Sim {
+    /// Poses, then the hand Jacobian: what observations and the IK read.
     pub fn forward(&self, s: &State) {
         self.kinematics(s);
         self.hand_jacobian(s);
+    }
+
+    /// One control step towards the PD targets in `s.ctrl`: the physics substeps, then `forward`.
+    pub fn step(&self, s: &State) {
+        for _ in 0..self.substeps {
+            self.dynamics(s);
+        }
+        self.forward(s);
     }
 }

@@ -1,11 +1,19 @@
 //! Everything that varies per environment, as GPU buffers (row = environment, f32):
 //!
-//! | buffer   | shape              | meaning                                   | unit   |
-//! |----------|--------------------|-------------------------------------------|--------|
-//! | qpos     | (n_env, nq)        | joint positions                           | rad, m |
-//! | xpos     | (n_env, n_body, 3) | body origins in the world frame           | m      |
-//! | xquat    | (n_env, n_body, 4) | body orientations in the world frame      | wxyz   |
-//! | hand_jac | (n_env, 6, nv)     | Jacobian of the hand origin, linear first | m/rad  |
+//! | buffer       | shape              | meaning                                        | unit       |
+//! |--------------|--------------------|------------------------------------------------|------------|
+//! | qpos         | (n_env, nq)        | joint positions                                | rad, m     |
+//! | qvel         | (n_env, nv)        | joint velocities                               | rad/s, m/s |
+//! | ctrl         | (n_env, nv)        | PD position targets                            | rad, m     |
+//! | action       | (n_env, 6)         | hand motion asked of the action IK (unscaled)  | 1          |
+//! | xpos         | (n_env, n_body, 3) | body origins in the world frame                | m          |
+//! | xquat        | (n_env, n_body, 4) | body orientations in the world frame           | wxyz       |
+//! | hand_jac     | (n_env, 6, nv)     | Jacobian of the hand origin, linear first      | m/rad      |
+//! | qm           | (n_env, nv, nv)    | mass matrix incl. armature (last substep's)    | kg m^2, kg |
+//! | qfrc_bias    | (n_env, nv)        | gravity + Coriolis forces (last substep's)     | N m, N     |
+//! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
+//! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
+//! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
 
 use crate::gpu::Gpu;
 use crate::model::Model;
@@ -17,9 +25,17 @@ use cubecl::server::Handle;
 pub struct State {
     pub n_env: usize,
     pub qpos: Handle,
+    pub qvel: Handle,
+    pub ctrl: Handle,
+    pub action: Handle,
     pub xpos: Handle,
     pub xquat: Handle,
     pub hand_jac: Handle,
+    pub qm: Handle,
+    pub qfrc_bias: Handle,
+    pub ik_goal: Handle,
+    pub ik_solution: Handle,
+    pub ik_converged: Handle,
     /// Launch sizes: for kinematics, and for the hand Jacobian (`body` = hand).
     pub(super) dims: Handle,
     pub(super) dims_hand: Handle,
@@ -29,6 +45,8 @@ pub struct State {
 /// A host copy of the kinematic outputs, laid out as the buffers are.
 #[derive(Debug, Clone)]
 pub struct Frame {
+    pub qpos: Vec<f32>,
+    pub qvel: Vec<f32>,
     pub xpos: Vec<f32>,
     pub xquat: Vec<f32>,
     pub hand_jacobian: Vec<f32>,
@@ -42,9 +60,17 @@ impl State {
         Self {
             n_env,
             qpos: zeros(n_env * nq),
+            qvel: zeros(n_env * nv),
+            ctrl: zeros(n_env * nv),
+            action: zeros(n_env * 6),
             xpos: zeros(n_env * nb * 3),
             xquat: zeros(n_env * nb * 4),
             hand_jac: zeros(n_env * 6 * nv),
+            qm: zeros(n_env * nv * nv),
+            qfrc_bias: zeros(n_env * nv),
+            ik_goal: zeros(n_env * 7),
+            ik_solution: zeros(n_env * nq),
+            ik_converged: zeros(n_env),
             dims: gpu.upload(&[dims]),
             dims_hand: gpu.upload(&[Dims { body: model.hand as u32, ..dims }]),
             shape: (nb, nq, nv),
@@ -54,6 +80,16 @@ impl State {
     /// Sets every environment's qpos from a host array (n_env, nq).
     pub fn set_qpos(&self, gpu: &Gpu, qpos: &[f32]) {
         gpu.write(&self.qpos, qpos);
+    }
+
+    /// Sets every environment's qvel from a host array (n_env, nv).
+    pub fn set_qvel(&self, gpu: &Gpu, qvel: &[f32]) {
+        gpu.write(&self.qvel, qvel);
+    }
+
+    /// Sets every environment's PD targets from a host array (n_env, nv).
+    pub fn set_ctrl(&self, gpu: &Gpu, ctrl: &[f32]) {
+        gpu.write(&self.ctrl, ctrl);
     }
 
     /// qpos as a Burn tensor (n_env, nq), sharing the buffer.
@@ -72,6 +108,12 @@ impl State {
     }
 
     pub fn read(&self, gpu: &Gpu) -> Result<Frame> {
-        Ok(Frame { xpos: gpu.read(&self.xpos)?, xquat: gpu.read(&self.xquat)?, hand_jacobian: gpu.read(&self.hand_jac)? })
+        Ok(Frame {
+            qpos: gpu.read(&self.qpos)?,
+            qvel: gpu.read(&self.qvel)?,
+            xpos: gpu.read(&self.xpos)?,
+            xquat: gpu.read(&self.xquat)?,
+            hand_jacobian: gpu.read(&self.hand_jac)?,
+        })
     }
 }

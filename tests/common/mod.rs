@@ -23,7 +23,7 @@ impl Rng {
 }
 
 pub fn model() -> Model {
-    Model::load(&Config::default().robot).expect("the default robot loads")
+    Model::load(&Config::default()).expect("the default robot loads")
 }
 
 /// `n` configurations (n, nq) uniform within the joint ranges.

@@ -1,0 +1,230 @@
+// One physics substep of the articulated arm, one thread per environment (no contacts yet):
+// kinematics, mass matrix (with armature), bias forces (gravity, Coriolis and centrifugal, by
+// recursive Newton-Euler), PD actuators with force limits, joint damping, then MuJoCo's implicitfast
+// step: (M + h (damping + kv of unsaturated actuators)) qacc = f, qvel += h qacc, then joint limits,
+// then qpos += h qvel.
+// CPU twin: src/cpu/dynamics.rs. Dispatcher: src/sim/dynamics.rs.
+//
+// | binding | name      | shape           | meaning                                   | unit        |
+// |---------|-----------|-----------------|-------------------------------------------|-------------|
+// | 0       | dims      | Dims            | n_env, n_body, nq, nv                     |             |
+// | 1       | bodies    | (n_body) Body   | the model                                 |             |
+// | 2       | dofs      | (nv) Dof        | limits, armature, damping, PD gains       |             |
+// | 3       | opt       | Opt             | gravity, substep                          | m/s^2, s    |
+// | 4       | qpos      | (n_env, nq)     | joint positions (in, out)                 | rad, m      |
+// | 5       | qvel      | (n_env, nv)     | joint velocities (in, out)                | rad/s, m/s  |
+// | 6       | ctrl      | (n_env, nv)     | PD position targets (in)                  | rad, m      |
+// | 7       | qm        | (n_env, nv, nv) | mass matrix incl. armature, at the input  | kg m^2, kg  |
+// | 8       | qfrc_bias | (n_env, nv)     | bias forces at the input state (out)      | N m, N      |
+
+//!include shared/tree.wgsl
+//!include shared/linalg.wgsl
+
+@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
+@group(0) @binding(3) var<storage, read_write> opt: Opt;
+@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
+@group(0) @binding(5) var<storage, read_write> qvel: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ctrl: array<f32>;
+@group(0) @binding(7) var<storage, read_write> qm: array<f32>;
+@group(0) @binding(8) var<storage, read_write> qfrc_bias: array<f32>;
+
+// Joint limits solved for this substep: at most one row per dof.
+const LIMIT_ITERS: u32 = 16u;
+// Share of an existing limit violation removed per substep (the rest next time): stable, no bounce.
+const LIMIT_RECOVERY: f32 = 0.2;
+
+var<private> qd: array<f32, MAX_DOF>;
+var<private> bias: array<f32, MAX_DOF>;
+var<private> w: array<vec3<f32>, MAX_BODY>;   // angular velocity, world
+var<private> wd: array<vec3<f32>, MAX_BODY>;  // angular acceleration at qacc = 0
+var<private> acc: array<vec3<f32>, MAX_BODY>; // linear acceleration of the origin at qacc = 0, plus -g
+var<private> fb: array<vec3<f32>, MAX_BODY>;  // force on the body, then on its subtree
+var<private> nb: array<vec3<f32>, MAX_BODY>;  // torque about the body origin, then of its subtree
+var<private> lim_dof: array<u32, MAX_DOF>;
+var<private> lim_sign: array<f32, MAX_DOF>;
+var<private> lim_rhs: array<f32, MAX_DOF>;
+var<private> lim_lambda: array<f32, MAX_DOF>;
+var<private> lim_col: array<f32, 256>;        // column r of (M + h D)^-1 for row r, MAX_DOF each
+
+// The body's inertia about its centre of mass, in world axes, times v.
+fn inertia_world(b: u32, v: vec3<f32>) -> vec3<f32> {
+    let r = xr[b];
+    let l = quat_rotate(vec4<f32>(r.x, -r.yzw), v);
+    let d = bodies[b].inertia.xyz;
+    let o = bodies[b].inertia_off.xyz; // ixy, ixz, iyz
+    let il = vec3<f32>(d.x * l.x + o.x * l.y + o.y * l.z, o.x * l.x + d.y * l.y + o.z * l.z, o.y * l.x + o.z * l.y + d.z * l.z);
+    return quat_rotate(r, il);
+}
+
+// lin_a <- M = sum over bodies of m Jc^T Jc + Jw^T I Jw, plus armature on the diagonal.
+fn mass_matrix(nv: u32) {
+    for (var i = 0u; i < nv * nv; i++) {
+        lin_a[i] = 0.0;
+    }
+    for (var b = 0u; b < n_body(); b++) {
+        let m = bodies[b].com_mass.w;
+        tree_jacobian(b, xp[b] + quat_rotate(xr[b], bodies[b].com_mass.xyz));
+        for (var i = 0u; i < nv; i++) {
+            let iw = inertia_world(b, jang[i]);
+            for (var j = 0u; j <= i; j++) {
+                let v = m * dot(jlin[i], jlin[j]) + dot(iw, jang[j]);
+                lin_a[i * nv + j] += v;
+                if j != i {
+                    lin_a[j * nv + i] += v;
+                }
+            }
+        }
+    }
+    for (var i = 0u; i < nv; i++) {
+        lin_a[i * nv + i] += dofs[i].armature;
+    }
+}
+
+// bias <- the joint forces that hold the tree at qacc = 0 against gravity and velocity products.
+fn rne(nv: u32) {
+    for (var b = 0u; b < n_body(); b++) {
+        let body = bodies[b];
+        var wp = vec3<f32>(0.0);
+        var wdp = vec3<f32>(0.0);
+        var ap = -opt.gravity; // gravity as an upward acceleration of the world
+        var op = vec3<f32>(0.0);
+        if body.parent >= 0 {
+            wp = w[body.parent];
+            wdp = wd[body.parent];
+            ap = acc[body.parent];
+            op = xp[body.parent];
+        }
+        let d = xp[b] - op;
+        var wb = wp;
+        var wdb = wdp;
+        var ab = ap + cross(wdp, d) + cross(wp, cross(wp, d));
+        if body.jnt_type != JNT_FIXED {
+            let s = joint_axis(b) * qd[body.dof_adr];
+            if body.jnt_type == JNT_HINGE {
+                wb = wp + s;
+                wdb = wdp + cross(wp, s);
+            } else {
+                ab = ab + 2.0 * cross(wp, s);
+            }
+        }
+        w[b] = wb;
+        wd[b] = wdb;
+        acc[b] = ab;
+        let r = quat_rotate(xr[b], body.com_mass.xyz);
+        let f = body.com_mass.w * (ab + cross(wdb, r) + cross(wb, cross(wb, r)));
+        fb[b] = f;
+        nb[b] = inertia_world(b, wdb) + cross(wb, inertia_world(b, wb)) + cross(r, f);
+    }
+    // Children come after parents: walking backwards, each subtree is complete when reached.
+    for (var k = 0u; k < n_body(); k++) {
+        let b = n_body() - 1u - k;
+        let body = bodies[b];
+        if body.jnt_type != JNT_FIXED && body.dof_adr < nv {
+            let axis = joint_axis(b);
+            bias[body.dof_adr] = select(dot(axis, fb[b]), dot(axis, nb[b]), body.jnt_type == JNT_HINGE);
+        }
+        if body.parent >= 0 {
+            let p = u32(body.parent);
+            fb[p] += fb[b];
+            nb[p] += nb[b] + cross(xp[b] - xp[p], fb[b]);
+        }
+    }
+}
+
+// Joint limits as hard velocity constraints on this step, solved by projected Gauss-Seidel with the
+// implicit mass matrix (factored in lin_a): an exact, parameter-free stop for a handful of rows,
+// simpler than MuJoCo's soft limits, and never active while the arm stays inside its ranges.
+// lin_x holds the new velocities and is updated in place.
+fn joint_limits(nv: u32, h: f32) {
+    var n = 0u;
+    var v = lin_x;
+    for (var i = 0u; i < nv; i++) {
+        let rg = dofs[i].range;
+        if rg.x > rg.y {
+            continue;
+        }
+        let qn = q[i] + h * v[i];
+        if qn < rg.x || qn > rg.y {
+            let s = select(-1.0, 1.0, qn < rg.x);
+            let e = s * (select(rg.y, rg.x, qn < rg.x) - q[i]); // > 0: already past the limit
+            lim_dof[n] = i;
+            lim_sign[n] = s;
+            lim_rhs[n] = e / h * select(1.0, LIMIT_RECOVERY, e > 0.0);
+            lim_lambda[n] = 0.0;
+            n++;
+        }
+    }
+    if n == 0u {
+        return;
+    }
+    for (var r = 0u; r < n; r++) {
+        for (var i = 0u; i < nv; i++) {
+            lin_x[i] = 0.0;
+        }
+        lin_x[lim_dof[r]] = 1.0;
+        chol_solve(nv);
+        for (var i = 0u; i < nv; i++) {
+            lim_col[r * MAX_DOF + i] = lin_x[i];
+        }
+    }
+    for (var it = 0u; it < LIMIT_ITERS; it++) {
+        for (var r = 0u; r < n; r++) {
+            let i = lim_dof[r];
+            let s = lim_sign[r];
+            let a = lim_col[r * MAX_DOF + i];
+            let l = max(0.0, lim_lambda[r] - (s * v[i] - lim_rhs[r]) / a);
+            let dl = (l - lim_lambda[r]) * s;
+            lim_lambda[r] = l;
+            for (var k = 0u; k < nv; k++) {
+                v[k] += lim_col[r * MAX_DOF + k] * dl;
+            }
+        }
+    }
+    lin_x = v;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let env = gid.x;
+    if env >= dims.n_env {
+        return;
+    }
+    let nv = n_dof();
+    for (var i = 0u; i < nv; i++) {
+        q[i] = qpos[env * dims.nq + i];
+        qd[i] = qvel[env * dims.nv + i];
+    }
+    tree_fk();
+    mass_matrix(nv);
+    rne(nv);
+    for (var i = 0u; i < nv * nv; i++) {
+        qm[env * dims.nv * dims.nv + i] = lin_a[i];
+    }
+    let h = opt.timestep;
+    for (var i = 0u; i < nv; i++) {
+        qfrc_bias[env * dims.nv + i] = bias[i];
+        let dof = dofs[i];
+        var goal = ctrl[env * dims.nv + i];
+        if dof.range.x <= dof.range.y {
+            goal = clamp(goal, dof.range.x, dof.range.y);
+        }
+        let u = dof.kp * (goal - q[i]) - dof.kv * qd[i];
+        // A clamped actuator's force does not change with velocity: then its kv is not implicit
+        // (as in MuJoCo's implicitfast, which skips the derivative of a saturated actuator).
+        let saturated = dof.force_limit > 0.0 && abs(u) >= dof.force_limit;
+        let uc = select(u, clamp(u, -dof.force_limit, dof.force_limit), dof.force_limit > 0.0);
+        lin_x[i] = uc - dof.damping * qd[i] - bias[i];
+        // implicit in the velocity-proportional forces: MuJoCo's implicitfast
+        lin_a[i * nv + i] += h * (dof.damping + select(dof.kv, 0.0, saturated));
+    }
+    chol_factor(nv);
+    chol_solve(nv);
+    for (var i = 0u; i < nv; i++) {
+        lin_x[i] = qd[i] + h * lin_x[i];
+    }
+    joint_limits(nv, h);
+    for (var i = 0u; i < nv; i++) {
+        qvel[env * dims.nv + i] = lin_x[i];
+        qpos[env * dims.nq + i] = q[i] + h * lin_x[i];
+    }
+}

@@ -1,0 +1,87 @@
+// The full IK: joint positions that put the hand at a target pose, by damped least squares iterated
+// from the current configuration within the joint limits; converged when the position error is below
+// pos_tol and the rotation error below rot_tol, else flagged after max_iter iterations.
+// CPU twin: src/cpu/ik.rs (ik_solve). Dispatcher: src/sim/ik.rs.
+//
+// | binding | name      | shape         | meaning                                  | unit     |
+// |---------|-----------|---------------|------------------------------------------|----------|
+// | 0       | dims      | Dims          | n_env, n_body, nq, nv, body = hand       |          |
+// | 1       | bodies    | (n_body) Body | the model                                |          |
+// | 2       | dofs      | (nv) Dof      | joint ranges                             |          |
+// | 3       | opt       | IkOpt         | damping, max_iter, pos_tol, rot_tol      |          |
+// | 4       | qpos      | (n_env, nq)   | start configuration (in)                 | rad, m   |
+// | 5       | goal      | (n_env, 7)    | hand position + quaternion (in)          | m, wxyz  |
+// | 6       | solution  | (n_env, nq)   | joint positions reached (out)            | rad, m   |
+// | 7       | converged | (n_env)       | 1 if within tolerance, else 0 (out)      |          |
+
+//!include shared/dls.wgsl
+
+@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
+@group(0) @binding(3) var<storage, read_write> opt: IkOpt;
+@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
+@group(0) @binding(5) var<storage, read_write> goal: array<f32>;
+@group(0) @binding(6) var<storage, read_write> solution: array<f32>;
+@group(0) @binding(7) var<storage, read_write> converged: array<f32>;
+
+// Largest hand motion asked of one iteration: keeps the linearisation honest far from the target.
+const MAX_STEP_POS: f32 = 0.1;
+const MAX_STEP_ROT: f32 = 0.5;
+
+// Rotation vector (axis * angle, world) that turns `cur` into `want`.
+fn rotation_error(want: vec4<f32>, cur: vec4<f32>) -> vec3<f32> {
+    var e = quat_mul(want, vec4<f32>(cur.x, -cur.yzw));
+    if e.x < 0.0 {
+        e = -e;
+    }
+    let s = length(e.yzw);
+    if s < 1e-12 {
+        return 2.0 * e.yzw;
+    }
+    return e.yzw / s * (2.0 * atan2(s, e.x));
+}
+
+fn clamp_len(v: vec3<f32>, m: f32) -> vec3<f32> {
+    let l = length(v);
+    return select(v, v * (m / l), l > m);
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let env = gid.x;
+    if env >= dims.n_env || dims.body >= n_body() {
+        return;
+    }
+    let nv = n_dof();
+    for (var i = 0u; i < nv; i++) {
+        q[i] = qpos[env * dims.nq + i];
+    }
+    let o = env * 7u;
+    let tp = vec3<f32>(goal[o], goal[o + 1u], goal[o + 2u]);
+    let tq = quat_normalize(vec4<f32>(goal[o + 3u], goal[o + 4u], goal[o + 5u], goal[o + 6u]));
+    var ok = 0.0;
+    for (var it = 0u; it <= opt.max_iter; it++) {
+        tree_fk();
+        let hp = xp[dims.body];
+        let ep = tp - hp;
+        let er = rotation_error(tq, xr[dims.body]);
+        if length(ep) < opt.pos_tol && length(er) < opt.rot_tol {
+            ok = 1.0;
+            break;
+        }
+        if it == opt.max_iter {
+            break;
+        }
+        tree_jacobian(dims.body, hp);
+        let sp = clamp_len(ep, MAX_STEP_POS);
+        let sr = clamp_len(er, MAX_STEP_ROT);
+        dls(array<f32, 6>(sp.x, sp.y, sp.z, sr.x, sr.y, sr.z), opt.damping);
+        for (var i = 0u; i < nv; i++) {
+            let rg = dofs[i].range;
+            q[i] = select(q[i] + dq[i], clamp(q[i] + dq[i], rg.x, rg.y), rg.x <= rg.y);
+        }
+    }
+    for (var i = 0u; i < nv; i++) {
+        solution[env * dims.nq + i] = q[i];
+    }
+    converged[env] = ok;
+}

@@ -1,0 +1,109 @@
+//! Twins of shaders/shared/dls.wgsl, shaders/ik.wgsl and shaders/ik_solve.wgsl.
+
+use super::linalg::{chol_factor, chol_solve};
+use super::math::{V3, quat_mul, quat_normalize};
+use super::tree::Tree;
+use crate::model::gpu::{Body, Dof, IkOpt};
+
+const MAX_STEP_POS: f32 = 0.1;
+const MAX_STEP_ROT: f32 = 0.5;
+
+fn jrow(t: &Tree, a: usize, i: usize) -> f32 {
+    if a < 3 { t.jlin[i][a] } else { t.jang[i][a - 3] }
+}
+
+/// dls: dq = J^T (J J^T + lambda^2 I)^-1 dx on the Jacobian in `t`.
+pub fn dls(t: &Tree, dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
+    let nv = dq.len();
+    let mut a = [0.0f32; 36];
+    for r in 0..6 {
+        for c in 0..6 {
+            let mut s = if r == c { lambda * lambda } else { 0.0 };
+            for i in 0..nv {
+                s += jrow(t, r, i) * jrow(t, c, i);
+            }
+            a[r * 6 + c] = s;
+        }
+    }
+    let mut x = dx;
+    chol_factor(&mut a, 6);
+    chol_solve(&a, 6, &mut x);
+    for (i, d) in dq.iter_mut().enumerate() {
+        *d = (0..6).map(|r| jrow(t, r, i) * x[r]).fold(0.0, |s, v| s + v);
+    }
+}
+
+/// ik.wgsl: qpos (n_env, nv), action (n_env, 6) -> ctrl (n_env, nv).
+pub fn ik_step(bodies: &[Body], nv: usize, hand: usize, opt: &IkOpt, qpos: &[f32], action: &[f32], ctrl: &mut [f32]) {
+    let mut t = Tree::new(bodies, nv);
+    let mut dq = vec![0.0; nv];
+    for env in 0..qpos.len() / nv {
+        t.q.copy_from_slice(&qpos[env * nv..][..nv]);
+        t.fk(bodies);
+        t.jacobian(bodies, hand, t.xp[hand]);
+        let dx: [f32; 6] = std::array::from_fn(|a| action[env * 6 + a] * opt.action_scale);
+        dls(&t, dx, opt.damping, &mut dq);
+        for i in 0..nv {
+            let finger = i == opt.finger0 as usize || i == opt.finger1 as usize;
+            ctrl[env * nv + i] = if finger { opt.gripper } else { t.q[i] + dq[i] };
+        }
+    }
+}
+
+/// Rotation vector (axis * angle, world) that turns `cur` into `want`.
+pub fn rotation_error(want: [f32; 4], cur: [f32; 4]) -> V3 {
+    let mut e = quat_mul(want, [cur[0], -cur[1], -cur[2], -cur[3]]);
+    if e[0] < 0.0 {
+        e = e.map(|x| -x);
+    }
+    let s = (e[1] * e[1] + e[2] * e[2] + e[3] * e[3]).sqrt();
+    if s < 1e-12 {
+        return [2.0 * e[1], 2.0 * e[2], 2.0 * e[3]];
+    }
+    let k = 2.0 * s.atan2(e[0]) / s;
+    [e[1] * k, e[2] * k, e[3] * k]
+}
+
+fn norm(v: V3) -> f32 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn clamp_len(v: V3, m: f32) -> V3 {
+    let l = norm(v);
+    if l > m { v.map(|x| x * (m / l)) } else { v }
+}
+
+/// ik_solve.wgsl: start qpos (n_env, nv), goal (n_env, 7) -> solution (n_env, nv), converged (n_env).
+pub fn ik_solve(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &[f32], goal: &[f32], solution: &mut [f32], converged: &mut [f32]) {
+    let nv = dofs.len();
+    let mut t = Tree::new(bodies, nv);
+    let mut dq = vec![0.0; nv];
+    for env in 0..qpos.len() / nv {
+        t.q.copy_from_slice(&qpos[env * nv..][..nv]);
+        let g = &goal[env * 7..][..7];
+        let (tp, tq) = ([g[0], g[1], g[2]], quat_normalize([g[3], g[4], g[5], g[6]]));
+        let mut ok = 0.0;
+        for it in 0..=opt.max_iter {
+            t.fk(bodies);
+            let hp = t.xp[hand];
+            let ep = [tp[0] - hp[0], tp[1] - hp[1], tp[2] - hp[2]];
+            let er = rotation_error(tq, t.xr[hand]);
+            if norm(ep) < opt.pos_tol && norm(er) < opt.rot_tol {
+                ok = 1.0;
+                break;
+            }
+            if it == opt.max_iter {
+                break;
+            }
+            t.jacobian(bodies, hand, hp);
+            let (sp, sr) = (clamp_len(ep, MAX_STEP_POS), clamp_len(er, MAX_STEP_ROT));
+            dls(&t, [sp[0], sp[1], sp[2], sr[0], sr[1], sr[2]], opt.damping, &mut dq);
+            for (i, d) in dofs.iter().enumerate() {
+                let v = t.q[i] + dq[i];
+                t.q[i] = if d.range[0] <= d.range[1] { v.clamp(d.range[0], d.range[1]) } else { v };
+            }
+        }
+        solution[env * nv..][..nv].copy_from_slice(&t.q);
+        converged[env] = ok;
+    }
+}
