@@ -68,6 +68,115 @@ fn mass_matrix_and_bias_forces_match_mujoco() {
         em = em.max(rel_err(&qm[i * nv * nv..][..nv * nv], &flat));
         eb = eb.max(rel_err(&bias[i * nv..][..nv], &c.qfrc_bias));
     }
+    eprintln!("vs MuJoCo: mass matrix {em:e}, bias {eb:e} (relative)");
     assert!(em < 1e-4, "mass matrix relative error {em:e}");
     assert!(eb < 1e-4, "bias force relative error {eb:e}");
+}
+
+/// Random states, some near or past the joint limits, targets inside and outside the ranges (so
+/// actuators saturate and limits engage).
+fn random_batch(sim: &Sim, n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut rng = Rng(seed);
+    let qpos = random_qpos(&sim.model, n, seed);
+    let qvel: Vec<f32> = (0..n * sim.model.nv).map(|_| rng.uniform(-2.0, 2.0)).collect();
+    let ctrl: Vec<f32> = qpos.iter().map(|q| q + rng.uniform(-0.5, 0.5)).collect();
+    (qpos, qvel, ctrl)
+}
+
+#[test]
+fn gpu_substep_matches_cpu_twin_on_random_states() {
+    let sim = sim();
+    let m = &sim.model;
+    let (n, nv) = (2048, m.nv);
+    let (mut qpos, mut qvel, ctrl) = random_batch(&sim, n, 11);
+    let s = sim.state(n);
+    s.set_qpos(sim.gpu, &qpos);
+    s.set_qvel(sim.gpu, &qvel);
+    s.set_ctrl(sim.gpu, &ctrl);
+    sim.gpu.write(&s.qm, &vec![f32::NAN; n * nv * nv]);
+    sim.gpu.write(&s.qfrc_bias, &vec![f32::NAN; n * nv]);
+    sim.dynamics(&s);
+    let (gq, gv): (Vec<f32>, Vec<f32>) = (sim.gpu.read(&s.qpos).unwrap(), sim.gpu.read(&s.qvel).unwrap());
+    let (gm, gb): (Vec<f32>, Vec<f32>) = (sim.gpu.read(&s.qm).unwrap(), sim.gpu.read(&s.qfrc_bias).unwrap());
+
+    let (mut qm, mut bias) = (vec![0.0; n * nv * nv], vec![0.0; n * nv]);
+    cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &mut qpos, &mut qvel, &ctrl, cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias });
+    // Same f32 formulas; sums and the Cholesky solve may round differently (FMA on the GPU), and the
+    // solve divides by h = 0.005 s worth of inertia: velocities agree to ~1e-4 rad/s.
+    let e = [max_abs_diff(&gm, &qm), max_abs_diff(&gb, &bias), max_abs_diff(&gv, &qvel), max_abs_diff(&gq, &qpos)];
+    eprintln!("GPU vs twin, one substep of {n} envs: qm {:e}, qfrc_bias {:e}, qvel {:e}, qpos {:e}", e[0], e[1], e[2], e[3]);
+    assert!(e[0] < 1e-4 && e[1] < 1e-3, "qm {:e}, qfrc_bias {:e}", e[0], e[1]);
+    assert!(e[2] < 1e-3 && e[3] < 1e-5, "qvel {:e}, qpos {:e}", e[2], e[3]);
+}
+
+#[test]
+fn pd_trajectories_match_mujoco_for_one_second() {
+    let g = golden();
+    let sim = sim();
+    let m = &sim.model;
+    let (n, nq) = (g.trajectories.len(), m.nq);
+    assert!(n >= 20);
+    let s = sim.state(n);
+    s.set_qpos(sim.gpu, &g.trajectories.iter().flat_map(|t| t.qpos0.clone()).collect::<Vec<_>>());
+    s.set_ctrl(sim.gpu, &g.trajectories.iter().flat_map(|t| t.ctrl.clone()).collect::<Vec<_>>());
+    sim.forward(&s);
+    let (mut dq, mut dp) = (0f64, 0f64);
+    for step in 0..=100 {
+        if step > 0 {
+            sim.step(&s);
+        }
+        let f = s.read(sim.gpu).unwrap();
+        for (i, t) in g.trajectories.iter().enumerate() {
+            for k in 0..nq {
+                dq = dq.max((f.qpos[i * nq + k] as f64 - t.qpos[step][k]).abs());
+            }
+            let o = (i * m.n_body() + m.hand) * 3;
+            for k in 0..3 {
+                dp = dp.max((f.xpos[o + k] as f64 - t.hand_pos[step][k]).abs());
+            }
+        }
+    }
+    eprintln!("vs MuJoCo over {n} trajectories of 100 steps: qpos {dq:e}, hand {dp:e} m");
+    assert!(dq < 1e-3, "qpos differs from MuJoCo by {dq:e}");
+    assert!(dp < 1e-3, "hand position differs from MuJoCo by {dp:e} m");
+}
+
+#[test]
+fn joint_limits_stop_the_arm_and_recover_violations() {
+    let sim = sim();
+    let m = &sim.model;
+    let nv = m.nv;
+    // env 2i: dof i one centimetre below its upper limit, thrown at it at 3 rad/s (or m/s) with the
+    // PD holding the start; env 2i+1: dof i 0.05 past its lower limit at rest.
+    let home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.02, 0.02];
+    let n = 2 * nv;
+    let (mut qpos, mut qvel) = (Vec::new(), vec![0.0f32; n * nv]);
+    for i in 0..nv {
+        let rg = m.dofs[i].range;
+        let mut a = home;
+        a[i] = rg[1] - 0.01;
+        qvel[2 * i * nv + i] = 3.0;
+        let mut b = home;
+        b[i] = rg[0] - 0.05;
+        qpos.extend(a);
+        qpos.extend(b);
+    }
+    let s = sim.state(n);
+    s.set_qpos(sim.gpu, &qpos);
+    s.set_qvel(sim.gpu, &qvel);
+    s.set_ctrl(sim.gpu, &qpos);
+    let mut worst_over = 0f32;
+    for _ in 0..50 {
+        sim.step(&s);
+        let q: Vec<f32> = sim.gpu.read(&s.qpos).unwrap();
+        for i in 0..nv {
+            worst_over = worst_over.max(q[2 * i * nv + i] - m.dofs[i].range[1]);
+        }
+    }
+    let q: Vec<f32> = sim.gpu.read(&s.qpos).unwrap();
+    assert!(worst_over < 1e-4, "a joint passed its upper limit by {worst_over}");
+    for i in 0..nv {
+        let v = q[(2 * i + 1) * nv + i];
+        assert!(v > m.dofs[i].range[0] - 1e-3, "dof {i} still {} below its lower limit after 0.5 s", m.dofs[i].range[0] - v);
+    }
 }

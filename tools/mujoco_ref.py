@@ -8,7 +8,8 @@
       trajectories (1 s) from the default pose towards random reachable targets.
   mujoco_ref.py sample --n 100 [--seed 1] [--steps K] --out IN.json
       a `grasp-gpu trace` input: random configurations within joint ranges, or with --steps K, PD
-      trajectories of K control steps from the default pose towards random reachable targets.
+      trajectories of K control steps from the default pose towards random reachable targets (ones
+      whose MuJoCo trajectory never touches a joint limit: MuJoCo's limits are soft, ours hard).
   mujoco_ref.py trace IN.json OUT.json
       the reference's answer to a `grasp-gpu trace` input, in the same OUT format.
 
@@ -81,12 +82,14 @@ def random_targets(model, rng, n):
     return [list(map(float, rng.uniform(lo + pad, hi - pad))) for _ in range(n)]
 
 
-def rollout(mujoco, model, data, substeps, qpos, qvel, ctrl_rows):
-    """steps[0] = initial state, then one entry per control step (links as in `trace`)."""
+def rollout(mujoco, model, data, substeps, qpos, qvel, ctrl_rows, limits=None):
+    """steps[0] = initial state, then one entry per control step (links as in `trace`). With a list as
+    `limits`, appends the largest number of active constraints (joint limits) seen in any substep."""
     mujoco.mj_resetData(model, data)
     data.qpos[:] = qpos
     data.qvel[:] = qvel
     steps = []
+    active = 0
 
     def record():
         mujoco.mj_kinematics(model, data)
@@ -99,7 +102,10 @@ def rollout(mujoco, model, data, substeps, qpos, qvel, ctrl_rows):
         data.ctrl[:] = row
         for _ in range(substeps):
             mujoco.mj_step(model, data)
+            active = max(active, data.nefc)
         record()
+    if limits is not None:
+        limits.append(active)
     return steps
 
 
@@ -145,8 +151,13 @@ def cmd_goldens(a):
         mujoco.mj_fullM(model, data, full)
         mass.append({"qpos": q, "qvel": data.qvel.tolist(), "qM": full.tolist(), "qfrc_bias": data.qfrc_bias.tolist()})
     trajs = []
-    for target in random_targets(model, rng, 20):
-        steps = rollout(mujoco, model, data, substeps, DEFAULT_QPOS, [0.0] * 9, [target] * 100)
+    while len(trajs) < 20:
+        # Only trajectories that never touch a joint limit: limits are soft in MuJoCo, hard in ours.
+        target = random_targets(model, rng, 1)[0]
+        limits = []
+        steps = rollout(mujoco, model, data, substeps, DEFAULT_QPOS, [0.0] * 9, [target] * 100, limits)
+        if limits[0] > 0:
+            continue
         trajs.append({"qpos0": DEFAULT_QPOS, "ctrl": target, "qpos": [s["qpos"] for s in steps],
                       "hand_pos": [s["links"]["hand"]["pos"] for s in steps]})
     doc = {"source": "MuJoCo %s on panda_nomesh.xml with per-dof PD actuators (tools/mujoco_ref.py goldens --seed %d)"
@@ -159,7 +170,14 @@ def cmd_sample(a):
     _, model, _ = load()
     rng = np.random.default_rng(a.seed)
     if a.steps:
-        envs = [{"qpos": DEFAULT_QPOS, "ctrl": [t] * a.steps} for t in random_targets(model, rng, a.n)]
+        mujoco, pd, data, substeps = load_pd()
+        envs = []
+        while len(envs) < a.n:  # limit-free trajectories only (see goldens)
+            target = random_targets(pd, rng, 1)[0]
+            limits = []
+            rollout(mujoco, pd, data, substeps, DEFAULT_QPOS, [0.0] * 9, [target] * a.steps, limits)
+            if limits[0] == 0:
+                envs.append({"qpos": DEFAULT_QPOS, "ctrl": [target] * a.steps})
     else:
         envs = [{"qpos": q} for q in sample(model, rng, a.n)]
     with open(a.out, "w") as f:
