@@ -1,0 +1,142 @@
+//! IK on the GPU: the action step and the full solve, against their CPU twins and by what they do.
+
+mod common;
+
+use common::{Rng, max_abs_diff, model, random_qpos};
+use grasp_gpu::config::Config;
+use grasp_gpu::cpu;
+use grasp_gpu::cpu::ik::rotation_error;
+use grasp_gpu::cpu::tree::Tree;
+use grasp_gpu::sim::Sim;
+
+const HOME: [f32; 9] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04];
+
+fn sim() -> Sim {
+    Sim::from_model(model(), &Config::default()).unwrap()
+}
+
+fn hand_pose(sim: &Sim, q: &[f32]) -> ([f32; 3], [f32; 4]) {
+    let mut t = Tree::new(&sim.model.bodies, sim.model.nv);
+    t.q.copy_from_slice(q);
+    t.fk(&sim.model.bodies);
+    (t.xp[sim.model.hand], t.xr[sim.model.hand])
+}
+
+fn norm(v: [f32; 3]) -> f32 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+#[test]
+fn action_step_matches_cpu_twin() {
+    let sim = sim();
+    let m = &sim.model;
+    let n = 2048;
+    let mut rng = Rng(5);
+    let qpos = random_qpos(m, n, 21);
+    let action: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    let s = sim.state(n);
+    s.set_qpos(sim.gpu, &qpos);
+    sim.gpu.write(&s.action, &action);
+    sim.gpu.write(&s.ctrl, &vec![f32::NAN; n * m.nv]);
+    sim.ik_step(&s);
+    let gpu: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
+    let mut want = vec![0.0; n * m.nv];
+    cpu::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
+    // (J J^T + 1e-4 I) near singular configurations amplifies f32 rounding up to ~1e4 times.
+    let e = max_abs_diff(&gpu, &want);
+    eprintln!("action IK, GPU vs twin over {n} envs: {e:e}");
+    assert!(e < 1e-3, "{e:e}");
+}
+
+#[test]
+fn action_step_moves_the_hand_as_asked_and_opens_the_gripper() {
+    let sim = sim();
+    // +x, then a rotation about world z, from the default pose
+    let actions = [[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]];
+    let s = sim.state(2);
+    let mut start = HOME;
+    start[7] = 0.01;
+    start[8] = 0.01;
+    s.set_qpos(sim.gpu, &[start, start].concat());
+    sim.gpu.write(&s.action, &actions.concat());
+    sim.ik_step(&s);
+    let ctrl: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
+    let (p0, r0) = hand_pose(&sim, &start);
+    let (p1, _) = hand_pose(&sim, &ctrl[..9]);
+    let (p2, r2) = hand_pose(&sim, &ctrl[9..]);
+    let scale = sim.ik_opt.action_scale;
+    // one linearised step: the hand goes ~action_scale along x, and turns ~action_scale about z
+    assert!((p1[0] - p0[0] - scale).abs() < 0.1 * scale && (p1[1] - p0[1]).abs() < 0.1 * scale && (p1[2] - p0[2]).abs() < 0.1 * scale, "{p0:?} -> {p1:?}");
+    let turn = rotation_error(r2, r0);
+    assert!((turn[2] - scale).abs() < 0.1 * scale && turn[0].abs() < 0.1 * scale && turn[1].abs() < 0.1 * scale, "{turn:?}");
+    assert!(norm([p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]]) < 0.1 * scale, "pure rotation moved the hand");
+    for c in [&ctrl[..9], &ctrl[9..]] {
+        assert_eq!((c[7], c[8]), (sim.ik_opt.gripper, sim.ik_opt.gripper), "fingers go to the open target");
+    }
+}
+
+/// 1000 hand poses of random configurations (so each is reachable), solved from the default pose.
+fn solve_random_poses(sim: &Sim, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let m = &sim.model;
+    let goal: Vec<f32> = random_qpos(m, n, 33)
+        .chunks(m.nq)
+        .flat_map(|q| {
+            let (p, r) = hand_pose(sim, q);
+            [p[0], p[1], p[2], r[0], r[1], r[2], r[3]]
+        })
+        .collect();
+    let s = sim.state(n);
+    s.set_qpos(sim.gpu, &HOME.repeat(n));
+    sim.gpu.write(&s.ik_goal, &goal);
+    sim.gpu.write(&s.ik_solution, &vec![f32::NAN; n * m.nq]);
+    sim.gpu.write(&s.ik_converged, &vec![f32::NAN; n]);
+    sim.ik_solve(&s);
+    (goal, sim.gpu.read(&s.ik_solution).unwrap(), sim.gpu.read(&s.ik_converged).unwrap())
+}
+
+#[test]
+fn full_solve_reaches_random_reachable_poses_and_flags_them_right() {
+    let sim = sim();
+    let (m, ik) = (&sim.model, sim.ik_opt);
+    let n = 1000;
+    let (goal, sol, ok) = solve_random_poses(&sim, n);
+    let mut reached = 0;
+    for i in 0..n {
+        let q = &sol[i * m.nq..][..m.nq];
+        for (d, v) in m.dofs.iter().zip(q) {
+            assert!(*v >= d.range[0] && *v <= d.range[1], "env {i}: solution outside the joint range");
+        }
+        let g = &goal[i * 7..][..7];
+        let (p, r) = hand_pose(&sim, q);
+        let ep = norm([g[0] - p[0], g[1] - p[1], g[2] - p[2]]);
+        let er = norm(rotation_error([g[3], g[4], g[5], g[6]], r));
+        // The flag is the shader's own f32 check; re-checked here on the CPU's f32 pose, with a hair
+        // of slack for poses right at the tolerance.
+        match ok[i] {
+            1.0 => assert!(ep < ik.pos_tol * 1.01 && er < ik.rot_tol * 1.01, "env {i} flagged converged at {ep} m, {er} rad"),
+            0.0 => assert!(ep > ik.pos_tol * 0.99 || er > ik.rot_tol * 0.99, "env {i} flagged not converged at {ep} m, {er} rad"),
+            f => panic!("env {i}: converged flag {f}"),
+        }
+        reached += (ok[i] == 1.0) as usize;
+    }
+    eprintln!("full IK: {reached} of {n} random reachable poses within {} m and {} rad", ik.pos_tol, ik.rot_tol);
+    assert!(reached >= n * 3 / 4, "only {reached} of {n} reached");
+}
+
+#[test]
+fn full_solve_matches_cpu_twin() {
+    let sim = sim();
+    let m = &sim.model;
+    let n = 1000;
+    let (goal, _, ok) = solve_random_poses(&sim, n);
+    let (mut want, mut want_ok) = (vec![0.0; n * m.nq], vec![0.0; n]);
+    cpu::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &HOME.repeat(n), &goal, &mut want, &mut want_ok);
+    // Iterating amplifies rounding differences, and the arm is redundant (7 joints for 6 pose
+    // numbers): solutions drift apart along the null space, and a solve stuck at a limit or a
+    // singularity wanders chaotically. What must agree is the verdict; that a converged solution
+    // really reaches its goal is checked above.
+    let verdicts = (0..n).filter(|&i| ok[i] != want_ok[i]).count();
+    let reached = want_ok.iter().filter(|&&v| v == 1.0).count();
+    eprintln!("full IK, GPU vs twin: verdicts differ in {verdicts} of {n} environments (twin reached {reached})");
+    assert!(verdicts <= n / 100, "verdicts differ in {verdicts} of {n} environments");
+}
