@@ -43,6 +43,11 @@ fn trace_of_the_example_writes_every_required_field() {
         }
     }
     assert_eq!(envs[2]["steps"][0]["links"]["box"]["pos"], serde_json::json!([0.3f32, -0.1f32, 0.025f32]));
+    // env 1 has 20 control steps: initial state + one entry each, moving towards its targets
+    let steps: Vec<usize> = envs.iter().map(|e| e["steps"].as_array().unwrap().len()).collect();
+    assert_eq!(steps, [1, 21, 1]);
+    let q = |k: usize| envs[1]["steps"][k]["qpos"][0].as_f64().unwrap();
+    assert!(q(0) == 0.0 && q(20) > 0.05 && q(20) < 0.3, "joint 1 moves towards 0.3: {} -> {}", q(0), q(20));
     // The hand of the default pose (MuJoCo: 0.30702, 0, 0.59027) hangs straight down, fingers open.
     let hand = &envs[0]["steps"][0]["links"]["hand"]["pos"];
     assert!((hand[0].as_f64().unwrap() - 0.30702).abs() < 1e-4 && (hand[2].as_f64().unwrap() - 0.59027).abs() < 1e-4, "{hand}");
@@ -90,4 +95,16 @@ fn info_names_the_adapter() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.lines().any(|l| l.starts_with("adapter: ") && l.len() > "adapter: ".len()), "{text}");
     assert!(text.contains("max storage buffer binding"), "{text}");
+}
+
+#[test]
+fn bench_json_has_the_contract_fields() {
+    let o = bin().args(["bench", "physics", "--envs", "64", "--steps", "2", "--warmup", "1", "--cpu-seconds", "0.01", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in ["envs", "steps", "seconds", "env_steps_per_s", "adapter", "cpu_env_steps_per_s", "speedup"] {
+        assert!(!v[k].is_null(), "missing {k}: {v}");
+    }
+    assert_eq!((v["envs"].as_u64(), v["steps"].as_u64()), (Some(64), Some(2)));
+    assert!(v["env_steps_per_s"].as_f64().unwrap() > 0.0);
 }

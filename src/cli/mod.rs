@@ -1,5 +1,6 @@
 //! Command-line interface: one file per command.
 
+mod bench;
 mod info;
 mod trace;
 
@@ -24,6 +25,8 @@ pub enum Command {
     /// Run configurations (and, once dynamics lands, control sequences) through the engine and write
     /// link poses and the hand Jacobian as JSON, for comparison with other simulators.
     Trace(trace::Args),
+    /// Measure throughput (env-steps per second) on the GPU and of the CPU twin.
+    Bench(bench::Args),
 }
 
 /// Runs a command; errors print as one line. Exit codes: 0 ok, 1 failure, 2 no usable GPU adapter.
@@ -31,6 +34,7 @@ pub fn run(cli: Cli) -> ExitCode {
     let result = crate::config::Config::load(&cli.config).and_then(|cfg| match &cli.command {
         Command::Info => info::run(),
         Command::Trace(args) => trace::run(&cfg, args),
+        Command::Bench(args) => bench::run(&cfg, args),
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,105 @@
+//! `grasp-gpu bench physics --envs N --steps K [--json]`: control steps per second of the physics
+//! (substeps + kinematics + Jacobian) on the GPU, and of the single-thread CPU twin in the same run.
+//! `--json` prints one object on stdout: bench, envs, steps, seconds, env_steps_per_s, adapter,
+//! backend, cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup (a public contract: extend only).
+
+use crate::config::Config;
+use crate::cpu;
+use crate::sim::Sim;
+use anyhow::{Result, bail};
+use serde_json::json;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// What to measure.
+    #[arg(value_enum)]
+    pub what: What,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 2048)]
+    pub envs: usize,
+    /// Timed control steps on the GPU (after --warmup untimed ones).
+    #[arg(long, default_value_t = 200)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
+    /// Wall-clock budget of the CPU twin (s): it runs up to --steps steps, at least one.
+    #[arg(long, default_value_t = 2.0)]
+    pub cpu_seconds: f64,
+    /// One JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Debug)]
+pub enum What {
+    Physics,
+}
+
+pub fn run(cfg: &Config, args: &Args) -> Result<()> {
+    if args.envs == 0 || args.steps == 0 {
+        bail!("--envs and --steps must be at least 1");
+    }
+    let sim = Sim::new(cfg)?;
+    let (m, n) = (&sim.model, args.envs);
+    // The default pose, each environment driven towards its own nearby target.
+    let home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04];
+    if m.nq != home.len() {
+        bail!("bench physics drives the 9-dof Panda; this robot has {} dofs", m.nq);
+    }
+    let qpos: Vec<f32> = (0..n).flat_map(|_| home).collect();
+    let ctrl: Vec<f32> = qpos.iter().enumerate().map(|(i, q)| q + 0.3 * ((i as f32) * 0.7).sin()).collect();
+    let state = sim.state(n);
+    state.set_qpos(sim.gpu, &qpos);
+    state.set_ctrl(sim.gpu, &ctrl);
+    for _ in 0..args.warmup {
+        sim.step(&state);
+    }
+    sim.gpu.sync()?;
+    let t0 = Instant::now();
+    for _ in 0..args.steps {
+        sim.step(&state);
+    }
+    sim.gpu.sync()?;
+    let seconds = t0.elapsed().as_secs_f64();
+
+    let (cpu_steps, cpu_seconds) = cpu_twin(&sim, &qpos, &ctrl, args.steps, Duration::from_secs_f64(args.cpu_seconds));
+    let rate = (n * args.steps) as f64 / seconds;
+    let cpu_rate = (n * cpu_steps) as f64 / cpu_seconds;
+    let adapter = &sim.gpu.adapter;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "bench": "physics", "envs": n, "steps": args.steps, "seconds": seconds, "env_steps_per_s": rate,
+                "adapter": adapter.name, "backend": format!("{:?}", adapter.backend),
+                "cpu_steps": cpu_steps, "cpu_seconds": cpu_seconds, "cpu_env_steps_per_s": cpu_rate, "speedup": rate / cpu_rate,
+            })
+        );
+    } else {
+        println!("physics on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
+        println!("CPU twin, 1 thread: {n} envs x {cpu_steps} steps in {cpu_seconds:.3} s = {cpu_rate:.0} env-steps/s; GPU/CPU = {:.1}x", rate / cpu_rate);
+    }
+    Ok(())
+}
+
+/// The same control steps through the CPU twins, until `budget` or `max_steps`.
+fn cpu_twin(sim: &Sim, qpos: &[f32], ctrl: &[f32], max_steps: usize, budget: Duration) -> (usize, f64) {
+    let m = &sim.model;
+    let (n, nb, nv) = (qpos.len() / m.nq, m.n_body(), m.nv);
+    let (mut q, mut v) = (qpos.to_vec(), vec![0.0; qpos.len()]);
+    let (mut qm, mut bias) = (vec![0.0; n * nv * nv], vec![0.0; n * nv]);
+    let (mut xpos, mut xquat, mut jac) = (vec![0.0; n * nb * 3], vec![0.0; n * nb * 4], vec![0.0; n * 6 * nv]);
+    let t0 = Instant::now();
+    let mut steps = 0;
+    while steps < max_steps && (steps == 0 || t0.elapsed() < budget) {
+        for _ in 0..sim.substeps {
+            let out = cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias };
+            cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &mut q, &mut v, ctrl, out);
+        }
+        cpu::kinematics::kinematics(&m.bodies, m.nq, &q, &mut xpos, &mut xquat);
+        cpu::jacobian::jacobian(&m.bodies, nv, m.hand, &xpos, &xquat, &mut jac);
+        steps += 1;
+    }
+    (steps, t0.elapsed().as_secs_f64())
+}
