@@ -3,20 +3,19 @@
 //! CPU twin at 256 for the ratio. `grasp-gpu bench physics` prints the same as env-steps per second.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use grasp_gpu::cli::bench::bench_targets;
 use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
 use grasp_gpu::sim::Sim;
 
-const HOME: [f32; 9] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04];
-
-fn inputs(n: usize) -> (Vec<f32>, Vec<f32>) {
-    let qpos: Vec<f32> = HOME.repeat(n);
-    let ctrl = qpos.iter().enumerate().map(|(i, q)| q + 0.3 * ((i as f32) * 0.7).sin()).collect();
-    (qpos, ctrl)
-}
-
 fn physics(c: &mut Criterion) {
-    let sim = Sim::new(&Config::default()).expect("a GPU adapter (or lavapipe)");
+    let cfg = Config::default();
+    let sim = Sim::new(&cfg).expect("a GPU adapter (or lavapipe)");
+    let inputs = |n: usize| {
+        let qpos = cfg.control.default_qpos.repeat(n);
+        let ctrl = bench_targets(&qpos);
+        (qpos, ctrl)
+    };
     let mut g = c.benchmark_group("physics_step");
     g.sample_size(10);
     for n in [256, 1024, 2048, 8192] {

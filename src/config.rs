@@ -62,6 +62,8 @@ pub struct ControlConfig {
     pub kv: Vec<f32>,
     /// Symmetric force limits (N m or N).
     pub force_limit: Vec<f32>,
+    /// The home pose: joint positions at reset (rad, m).
+    pub default_qpos: Vec<f32>,
     /// Action (6: hand delta position, delta rotation) -> metres and radians.
     pub action_scale: f32,
     /// Finger joint targets (m).
@@ -75,6 +77,7 @@ impl Default for ControlConfig {
             kp: vec![4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0, 100.0, 100.0],
             kv: vec![450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0, 10.0, 10.0],
             force_limit: vec![87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0, 100.0, 100.0],
+            default_qpos: vec![0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04],
             action_scale: 0.05,
             gripper_open: 0.04,
             gripper_closed: 0.0,
@@ -132,8 +135,14 @@ impl Config {
             bail!("sim.dt must be > 0 and sim.substeps >= 1 (got {} and {})", s.dt, s.substeps);
         }
         let c = &self.control;
-        if c.kp.len() != c.kv.len() || c.kp.len() != c.force_limit.len() {
-            bail!("control.kp, control.kv and control.force_limit must have one entry per dof (got {}, {}, {})", c.kp.len(), c.kv.len(), c.force_limit.len());
+        if [c.kv.len(), c.force_limit.len(), c.default_qpos.len()].iter().any(|&l| l != c.kp.len()) {
+            bail!(
+                "control.kp, kv, force_limit and default_qpos must have one entry per dof (got {}, {}, {}, {})",
+                c.kp.len(),
+                c.kv.len(),
+                c.force_limit.len(),
+                c.default_qpos.len()
+            );
         }
         Ok(())
     }

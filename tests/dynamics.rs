@@ -148,15 +148,16 @@ fn joint_limits_stop_the_arm_and_recover_violations() {
     let nv = m.nv;
     // env 2i: dof i one centimetre below its upper limit, thrown at it at 3 rad/s (or m/s) with the
     // PD holding the start; env 2i+1: dof i 0.05 past its lower limit at rest.
-    let home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.02, 0.02];
+    let mut home = Config::default().control.default_qpos;
+    home[7..].fill(0.02); // fingers off their limit
     let n = 2 * nv;
     let (mut qpos, mut qvel) = (Vec::new(), vec![0.0f32; n * nv]);
     for i in 0..nv {
         let rg = m.dofs[i].range;
-        let mut a = home;
+        let mut a = home.clone();
         a[i] = rg[1] - 0.01;
         qvel[2 * i * nv + i] = 3.0;
-        let mut b = home;
+        let mut b = home.clone();
         b[i] = rg[0] - 0.05;
         qpos.extend(a);
         qpos.extend(b);

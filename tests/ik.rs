@@ -9,7 +9,9 @@ use grasp_gpu::cpu::ik::rotation_error;
 use grasp_gpu::cpu::tree::Tree;
 use grasp_gpu::sim::Sim;
 
-const HOME: [f32; 9] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04];
+fn home() -> Vec<f32> {
+    Config::default().control.default_qpos
+}
 
 fn sim() -> Sim {
     Sim::from_model(model(), &Config::default()).unwrap()
@@ -54,10 +56,10 @@ fn action_step_moves_the_hand_as_asked_and_opens_the_gripper() {
     // +x, then a rotation about world z, from the default pose
     let actions = [[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]];
     let s = sim.state(2);
-    let mut start = HOME;
+    let mut start = home();
     start[7] = 0.01;
     start[8] = 0.01;
-    s.set_qpos(sim.gpu, &[start, start].concat());
+    s.set_qpos(sim.gpu, &start.repeat(2));
     sim.gpu.write(&s.action, &actions.concat());
     sim.ik_step(&s);
     let ctrl: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
@@ -86,7 +88,7 @@ fn solve_random_poses(sim: &Sim, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         })
         .collect();
     let s = sim.state(n);
-    s.set_qpos(sim.gpu, &HOME.repeat(n));
+    s.set_qpos(sim.gpu, &home().repeat(n));
     sim.gpu.write(&s.ik_goal, &goal);
     sim.gpu.write(&s.ik_solution, &vec![f32::NAN; n * m.nq]);
     sim.gpu.write(&s.ik_converged, &vec![f32::NAN; n]);
@@ -130,7 +132,7 @@ fn full_solve_matches_cpu_twin() {
     let n = 1000;
     let (goal, _, ok) = solve_random_poses(&sim, n);
     let (mut want, mut want_ok) = (vec![0.0; n * m.nq], vec![0.0; n]);
-    cpu::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &HOME.repeat(n), &goal, &mut want, &mut want_ok);
+    cpu::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &home().repeat(n), &goal, &mut want, &mut want_ok);
     // Iterating amplifies rounding differences, and the arm is redundant (7 joints for 6 pose
     // numbers): solutions drift apart along the null space, and a solve stuck at a limit or a
     // singularity wanders chaotically. What must agree is the verdict; that a converged solution

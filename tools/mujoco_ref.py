@@ -38,7 +38,8 @@ LINKS = ("hand", "left_finger", "right_finger")
 
 
 CONFIG = os.path.join(HERE, "..", "configs", "grasp.toml")
-DEFAULT_QPOS = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04]
+with open(CONFIG, "rb") as _f:
+    DEFAULT_QPOS = tomllib.load(_f)["control"]["default_qpos"]
 
 
 def load():

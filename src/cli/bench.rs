@@ -41,14 +41,10 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         bail!("--envs and --steps must be at least 1");
     }
     let sim = Sim::new(cfg)?;
-    let (m, n) = (&sim.model, args.envs);
-    // The default pose, each environment driven towards its own nearby target.
-    let home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04];
-    if m.nq != home.len() {
-        bail!("bench physics drives the 9-dof Panda; this robot has {} dofs", m.nq);
-    }
-    let qpos: Vec<f32> = (0..n).flat_map(|_| home).collect();
-    let ctrl: Vec<f32> = qpos.iter().enumerate().map(|(i, q)| q + 0.3 * ((i as f32) * 0.7).sin()).collect();
+    let n = args.envs;
+    // The home pose, each environment driven towards its own nearby target.
+    let qpos = cfg.control.default_qpos.repeat(n);
+    let ctrl = bench_targets(&qpos);
     let state = sim.state(n);
     state.set_qpos(sim.gpu, &qpos);
     state.set_ctrl(sim.gpu, &ctrl);
@@ -81,6 +77,11 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         println!("CPU twin, 1 thread: {n} envs x {cpu_steps} steps in {cpu_seconds:.3} s = {cpu_rate:.0} env-steps/s; GPU/CPU = {:.1}x", rate / cpu_rate);
     }
     Ok(())
+}
+
+/// PD targets near `qpos`, different in every slot, so no two environments move alike.
+pub fn bench_targets(qpos: &[f32]) -> Vec<f32> {
+    qpos.iter().enumerate().map(|(i, q)| q + 0.3 * ((i as f32) * 0.7).sin()).collect()
 }
 
 /// The same control steps through the CPU twins, until `budget` or `max_steps`.

@@ -1,6 +1,6 @@
 //! Command-line interface: one file per command.
 
-mod bench;
+pub mod bench;
 mod info;
 mod trace;
 

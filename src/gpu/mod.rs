@@ -42,11 +42,13 @@ impl Gpu {
     /// The process-wide context, created on first use. Registering a device with Burn twice would
     /// make a second runtime with its own memory pools, so there is exactly one.
     pub fn get() -> Result<&'static Gpu> {
-        static GPU: OnceLock<std::result::Result<Gpu, String>> = OnceLock::new();
-        match GPU.get_or_init(|| Gpu::create().map_err(|e| format!("{e:#}"))) {
+        // The failure is kept as text (anyhow errors are not Sync), with its kind.
+        static GPU: OnceLock<std::result::Result<Gpu, (Option<NoAdapter>, String)>> = OnceLock::new();
+        let init = || Gpu::create().map_err(|e| (e.downcast_ref::<NoAdapter>().map(|n| NoAdapter(n.0.clone())), format!("{e:#}")));
+        match GPU.get_or_init(init) {
             Ok(g) => Ok(g),
-            Err(e) if e.starts_with("no GPU adapter") => Err(NoAdapter(e.clone()).into()),
-            Err(e) => Err(anyhow::anyhow!("{e}")),
+            Err((Some(n), _)) => Err(NoAdapter(n.0.clone()).into()),
+            Err((None, e)) => Err(anyhow::anyhow!("{e}")),
         }
     }
 
