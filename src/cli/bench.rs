@@ -21,6 +21,7 @@ pub struct Args {
     /// Timed control steps on the GPU (after --warmup untimed ones).
     #[arg(long, default_value_t = 200)]
     pub steps: usize,
+    /// Untimed control steps first (pipelines compile, caches fill).
     #[arg(long, default_value_t = 20)]
     pub warmup: usize,
     /// Wall-clock budget of the CPU twin (s): it runs up to --steps steps, at least one.

@@ -22,8 +22,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the GPU adapter, backend, driver and the limits that matter.
     Info,
-    /// Run configurations (and, once dynamics lands, control sequences) through the engine and write
-    /// link poses and the hand Jacobian as JSON, for comparison with other simulators.
+    /// Run configurations and PD control sequences through the engine and write joint states, link
+    /// poses and the hand Jacobian as JSON, for comparison with other simulators.
     Trace(trace::Args),
     /// Measure throughput (env-steps per second) on the GPU and of the CPU twin.
     Bench(bench::Args),

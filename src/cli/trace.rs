@@ -17,14 +17,22 @@ use serde_json::{Value, json};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
+#[command(after_long_help = FORMAT)]
 pub struct Args {
-    /// Input JSON (see `grasp-gpu trace --help` or src/cli/trace.rs for the format).
+    /// Input JSON (the format: `grasp-gpu trace --help`).
     #[arg(long, short)]
     pub input: PathBuf,
     /// Output JSON; written only when the whole trace succeeded.
     #[arg(long, short)]
     pub output: PathBuf,
 }
+
+const FORMAT: &str = "\
+IN  = {\"envs\": [{\"qpos\": [9], \"qvel\": [9]?, \"box_pos\": [3]?, \"box_quat\": [4]?, \"ctrl\": [[9], ...]?}, ...]}
+OUT = {\"envs\": [{\"hand_jacobian\": [[9] x 6, linear rows first],
+                 \"steps\": [{\"qpos\": [9], \"qvel\": [9], \"links\": {NAME: {\"pos\": [3], \"quat\": [4]}}}, ...]}, ...]}
+NAME: hand, left_finger, right_finger, box. steps[0] is the initial state, then one entry per ctrl row
+(the PD joint targets of one control step). Metres, radians, quaternions (w, x, y, z).";
 
 /// The box's pose when the input gives none: the centre of the reset distribution, lying face down.
 const BOX_POS: [f32; 3] = [0.4, 0.0, 0.025];
