@@ -15,6 +15,52 @@ pub struct Config {
     pub sim: SimConfig,
     pub control: ControlConfig,
     pub ik: IkConfig,
+    pub task: TaskConfig,
+}
+
+/// The grasp task: reset distribution, episode, reward (SPEC "Reset", "Reward").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Seed of the per-environment random streams (box placement, initial episode lengths).
+    pub seed: u32,
+    /// Episode length (s); episodes end after episode_length_s / sim.dt control steps.
+    pub episode_length_s: f32,
+    /// Box reset ranges: uniform x, y (m), yaw about z (rad); fixed height z (m).
+    pub box_x: [f32; 2],
+    pub box_y: [f32; 2],
+    pub box_yaw: [f32; 2],
+    pub box_z: f32,
+    /// Keypoints sit this far from a frame's origin along +-x, +-y, +-z (m).
+    pub keypoint_offset: f32,
+    /// The gripper frame is the finger midpoint lowered by this (m, world z).
+    pub tip_offset: f32,
+    /// reward = exp(-keypoint distance) * reward_scale * sim.dt.
+    pub reward_scale: f32,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        let q = std::f32::consts::FRAC_PI_4;
+        Self {
+            seed: 1,
+            episode_length_s: 3.0,
+            box_x: [0.2, 0.6],
+            box_y: [-0.25, 0.25],
+            box_yaw: [-q, q],
+            box_z: 0.025,
+            keypoint_offset: 0.5,
+            tip_offset: 0.06,
+            reward_scale: 1.0,
+        }
+    }
+}
+
+impl TaskConfig {
+    /// Control steps per episode.
+    pub fn max_len(&self, dt: f32) -> u32 {
+        (self.episode_length_s / dt).round() as u32
+    }
 }
 
 /// Damped-least-squares IK of the hand: the per-step action IK and the full solve.
@@ -133,6 +179,9 @@ impl Config {
         let s = &self.sim;
         if !(s.dt > 0.0 && s.dt.is_finite()) || s.substeps == 0 {
             bail!("sim.dt must be > 0 and sim.substeps >= 1 (got {} and {})", s.dt, s.substeps);
+        }
+        if self.task.max_len(s.dt) == 0 {
+            bail!("task.episode_length_s must be at least one control step (sim.dt = {})", s.dt);
         }
         let c = &self.control;
         if [c.kv.len(), c.force_limit.len(), c.default_qpos.len()].iter().any(|&l| l != c.kp.len()) {

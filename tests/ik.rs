@@ -38,9 +38,8 @@ fn action_step_matches_cpu_twin() {
     let action: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
     let s = sim.state(n);
     s.set_qpos(sim.gpu, &qpos);
-    sim.gpu.write(&s.action, &action);
     sim.gpu.write(&s.ctrl, &vec![f32::NAN; n * m.nv]);
-    sim.ik_step(&s);
+    sim.ik_step(&s, &sim.gpu.upload(&action));
     let gpu: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
     let mut want = vec![0.0; n * m.nv];
     cpu::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
@@ -60,8 +59,7 @@ fn action_step_moves_the_hand_as_asked_and_opens_the_gripper() {
     start[7] = 0.01;
     start[8] = 0.01;
     s.set_qpos(sim.gpu, &start.repeat(2));
-    sim.gpu.write(&s.action, &actions.concat());
-    sim.ik_step(&s);
+    sim.ik_step(&s, &sim.gpu.upload(&actions.concat()));
     let ctrl: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
     let (p0, r0) = hand_pose(&sim, &start);
     let (p1, _) = hand_pose(&sim, &ctrl[..9]);

@@ -2,9 +2,11 @@
 //! They are the reference the GPU kernels are tested against, and the baseline of the benchmarks.
 
 pub mod dynamics;
+pub mod grasp_task;
 pub mod ik;
 pub mod jacobian;
 pub mod kinematics;
 pub mod linalg;
 pub mod math;
+pub mod rng;
 pub mod tree;

@@ -101,29 +101,13 @@ pub struct Geom {
 
 #[cfg(test)]
 mod tests {
-    include!(concat!(env!("OUT_DIR"), "/wgsl_layouts.rs"));
-
-    fn wgsl(name: &str) -> (u32, &'static [(&'static str, u32)]) {
-        let (_, size, fields) = WGSL_LAYOUTS.iter().find(|(n, ..)| *n == name).unwrap_or_else(|| panic!("no WGSL struct {name}"));
-        (*size, fields)
-    }
-
-    macro_rules! check {
-        ($ty:ty, $name:literal, [$($f:ident),*]) => {{
-            let (size, fields) = wgsl($name);
-            assert_eq!(std::mem::size_of::<$ty>() as u32, size, "size of {}", $name);
-            let rust: &[(&str, u32)] = &[$((stringify!($f), std::mem::offset_of!($ty, $f) as u32)),*];
-            assert_eq!(rust, fields, "fields of {}", $name);
-        }};
-    }
-
     #[test]
     fn layouts_match_wgsl() {
-        check!(super::Body, "Body", [pos, quat, axis, com_mass, inertia, inertia_off, parent, jnt_type, qpos_adr, dof_adr]);
-        check!(super::Dof, "Dof", [range, armature, damping, kp, kv, force_limit, pad0]);
-        check!(super::Opt, "Opt", [gravity, timestep]);
-        check!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
-        check!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
-        check!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);
+        assert_wgsl_layout!(super::Body, "Body", [pos, quat, axis, com_mass, inertia, inertia_off, parent, jnt_type, qpos_adr, dof_adr]);
+        assert_wgsl_layout!(super::Dof, "Dof", [range, armature, damping, kp, kv, force_limit, pad0]);
+        assert_wgsl_layout!(super::Opt, "Opt", [gravity, timestep]);
+        assert_wgsl_layout!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
+        assert_wgsl_layout!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
+        assert_wgsl_layout!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);
     }
 }

@@ -27,7 +27,7 @@ pub struct Sim {
     /// Physics substeps per control step.
     pub substeps: u32,
     /// Read-only, shared by all environments: (n_body) Body, (nv) Dof, Opt, IkOpt.
-    bodies: Handle,
+    pub(crate) bodies: Handle,
     dofs: Handle,
     opt_buf: Handle,
     ik_opt_buf: Handle,

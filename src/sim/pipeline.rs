@@ -9,11 +9,16 @@ impl Sim {
         self.hand_jacobian(s);
     }
 
-    /// One control step towards the PD targets in `s.ctrl`: the physics substeps, then `forward`.
-    pub fn step(&self, s: &State) {
+    /// The physics substeps of one control step towards the PD targets in `s.ctrl`.
+    pub fn physics(&self, s: &State) {
         for _ in 0..self.substeps {
             self.dynamics(s);
         }
+    }
+
+    /// One control step: `physics`, then `forward`.
+    pub fn step(&self, s: &State) {
+        self.physics(s);
         self.forward(s);
     }
 }

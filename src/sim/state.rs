@@ -5,7 +5,6 @@
 //! | qpos         | (n_env, nq)        | joint positions                                | rad, m     |
 //! | qvel         | (n_env, nv)        | joint velocities                               | rad/s, m/s |
 //! | ctrl         | (n_env, nv)        | PD position targets                            | rad, m     |
-//! | action       | (n_env, 6)         | hand motion asked of the action IK (unscaled)  | 1          |
 //! | xpos         | (n_env, n_body, 3) | body origins in the world frame                | m          |
 //! | xquat        | (n_env, n_body, 4) | body orientations in the world frame           | wxyz       |
 //! | hand_jac     | (n_env, 6, nv)     | Jacobian of the hand origin, linear first      | m/rad      |
@@ -14,6 +13,7 @@
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
 //! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
+//! | box_pose     | (n_env, 7)         | the box's centre + orientation (fixed for now) | m, wxyz    |
 
 use crate::gpu::Gpu;
 use crate::model::Model;
@@ -27,7 +27,6 @@ pub struct State {
     pub qpos: Handle,
     pub qvel: Handle,
     pub ctrl: Handle,
-    pub action: Handle,
     pub xpos: Handle,
     pub xquat: Handle,
     pub hand_jac: Handle,
@@ -36,8 +35,9 @@ pub struct State {
     pub ik_goal: Handle,
     pub ik_solution: Handle,
     pub ik_converged: Handle,
+    pub box_pose: Handle,
     /// Launch sizes: for kinematics, and for the hand Jacobian (`body` = hand).
-    pub(super) dims: Handle,
+    pub(crate) dims: Handle,
     pub(super) dims_hand: Handle,
     shape: (usize, usize, usize),
 }
@@ -62,7 +62,6 @@ impl State {
             qpos: zeros(n_env * nq),
             qvel: zeros(n_env * nv),
             ctrl: zeros(n_env * nv),
-            action: zeros(n_env * 6),
             xpos: zeros(n_env * nb * 3),
             xquat: zeros(n_env * nb * 4),
             hand_jac: zeros(n_env * 6 * nv),
@@ -71,6 +70,7 @@ impl State {
             ik_goal: zeros(n_env * 7),
             ik_solution: zeros(n_env * nq),
             ik_converged: zeros(n_env),
+            box_pose: gpu.upload(&[0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0].repeat(n_env)),
             dims: gpu.upload(&[dims]),
             dims_hand: gpu.upload(&[Dims { body: model.hand as u32, ..dims }]),
             shape: (nb, nq, nv),

@@ -1,0 +1,149 @@
+// The grasp task after the physics of a control step, one thread per environment: non-finite
+// check, episode counter, keypoint reward (before any reset), done / time_out, reset of done
+// environments (robot home, box at a random pose), then the 14-float privileged observation.
+// With opt.mode = RESET*, only the reset (of every environment) and the observation.
+// CPU twin: src/cpu/grasp_task.rs. Dispatcher: src/task/grasp.rs.
+//
+// | binding | name       | shape         | meaning                                          | unit     |
+// |---------|------------|---------------|--------------------------------------------------|----------|
+// | 0       | dims       | Dims          | n_env, n_body, nq, nv                            |          |
+// | 1       | bodies     | (n_body) Body | the model                                        |          |
+// | 2       | opt        | TaskOpt       | mode, reset ranges, reward numbers, seed          |          |
+// | 3       | home       | (nq)          | joint positions at reset                         | rad, m   |
+// | 4       | qpos       | (n_env, nq)   | joint positions (in, out at reset)               | rad, m   |
+// | 5       | qvel       | (n_env, nv)   | joint velocities (in, out at reset)              | rad/s    |
+// | 6       | ctrl       | (n_env, nv)   | PD targets (out at reset: home)                  | rad, m   |
+// | 7       | box_pose   | (n_env, 7)    | box centre + orientation (in, out at reset)      | m, wxyz  |
+// | 8       | episode    | (n_env) Episode | steps, resets so far, reward sum               |          |
+// | 9       | obs        | (n_env, 14)   | finger - box pos, finger quat, box pos, box quat | m, wxyz  |
+// | 10      | reward     | (n_env)       | this step's reward                               |          |
+// | 11      | done       | (n_env)       | 1 if the episode ended this step                 |          |
+// | 12      | time_out   | (n_env)       | 1 if it ended by the time limit                  |          |
+// | 13      | final_sum  | (n_env)       | reward sum of the episode that ended, else 0     |          |
+// | 14      | final_len  | (n_env)       | its length in steps, else 0                      | steps    |
+// | 15      | nonfinite  | (1) atomic    | environments reset for non-finite state, total   |          |
+
+//!include shared/tree.wgsl
+//!include shared/rng.wgsl
+//!include shared/task.wgsl
+
+@group(0) @binding(2) var<storage, read_write> opt: TaskOpt;
+@group(0) @binding(3) var<storage, read_write> home: array<f32>;
+@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
+@group(0) @binding(5) var<storage, read_write> qvel: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ctrl: array<f32>;
+@group(0) @binding(7) var<storage, read_write> box_pose: array<f32>;
+@group(0) @binding(8) var<storage, read_write> episode: array<Episode>;
+@group(0) @binding(9) var<storage, read_write> obs: array<f32>;
+@group(0) @binding(10) var<storage, read_write> reward: array<f32>;
+@group(0) @binding(11) var<storage, read_write> done: array<f32>;
+@group(0) @binding(12) var<storage, read_write> time_out: array<f32>;
+@group(0) @binding(13) var<storage, read_write> final_sum: array<f32>;
+@group(0) @binding(14) var<storage, read_write> final_len: array<f32>;
+@group(0) @binding(15) var<storage, read_write> nonfinite: array<atomic<u32>>;
+
+// Inf and NaN have all exponent bits set; a bit test survives fast-math compilers.
+fn finite(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
+}
+
+// Keypoint k of a frame: its origin, then -x, +x, -y, +y, -z, +z at distance opt.keypoint.
+fn keypoint(k: u32) -> vec3<f32> {
+    var o = vec3<f32>(0.0);
+    if k > 0u {
+        o[(k - 1u) / 2u] = select(opt.keypoint, -opt.keypoint, (k & 1u) == 1u);
+    }
+    return o;
+}
+
+// Sum of the distances between the gripper's and the box's keypoints (poses from tree_fk).
+fn keypoint_distance(bp: vec3<f32>, bq: vec4<f32>) -> f32 {
+    let gp = 0.5 * (xp[opt.left] + xp[opt.right]) - vec3<f32>(0.0, 0.0, opt.tip_offset);
+    let gq = xr[opt.left];
+    var d = 0.0;
+    for (var k = 0u; k < 7u; k++) {
+        let o = keypoint(k);
+        d += length(gp + quat_rotate(gq, o) - bp - quat_rotate(bq, o));
+    }
+    return d;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let env = gid.x;
+    if env >= dims.n_env {
+        return;
+    }
+    let nq = min(dims.nq, MAX_DOF);
+    let nv = n_dof();
+    var ok = true;
+    for (var i = 0u; i < nq; i++) {
+        q[i] = qpos[env * dims.nq + i];
+        ok = ok && finite(q[i]);
+    }
+    for (var i = 0u; i < nv; i++) {
+        ok = ok && finite(qvel[env * dims.nv + i]);
+    }
+    var bp = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
+    var bq = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
+    for (var k = 0u; k < 4u; k++) {
+        ok = ok && finite(bq[k]) && (k == 3u || finite(bp[k]));
+    }
+
+    var ep = episode[env];
+    var r = 0.0;
+    var tout = false;
+    var reset = opt.mode != MODE_STEP;
+    if opt.mode == MODE_STEP {
+        ep.len += 1u;
+        if ok {
+            tree_fk();
+            r = exp(-keypoint_distance(bp, bq)) * opt.reward_scale * opt.dt;
+        } else {
+            atomicAdd(&nonfinite[0], 1u);
+        }
+        tout = ok && ep.len > opt.max_len;
+        reset = tout || !ok;
+        ep.sum += r;
+    }
+    reward[env] = r;
+    done[env] = select(0.0, 1.0, reset && opt.mode == MODE_STEP);
+    time_out[env] = select(0.0, 1.0, tout);
+    final_sum[env] = select(0.0, ep.sum, reset && opt.mode == MODE_STEP);
+    final_len[env] = select(0.0, f32(ep.len), reset && opt.mode == MODE_STEP);
+
+    if reset {
+        for (var i = 0u; i < nq; i++) {
+            q[i] = home[i];
+            qpos[env * dims.nq + i] = home[i];
+            ctrl[env * dims.nv + i] = home[i];
+        }
+        for (var i = 0u; i < nv; i++) {
+            qvel[env * dims.nv + i] = 0.0;
+        }
+        let c = ep.resets * DRAWS_PER_RESET;
+        let u = vec4<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u), 0.0, rand01(opt.seed, env, c + 2u));
+        let s = opt.box_lo + (opt.box_hi - opt.box_lo) * u; // x, y, z (lo = hi), yaw
+        bp = s.xyz;
+        bq = quat_mul(quat_axis_angle(vec3<f32>(0.0, 0.0, 1.0), s.w), vec4<f32>(0.0, 1.0, 0.0, 0.0));
+        for (var k = 0u; k < 3u; k++) {
+            box_pose[env * 7u + k] = bp[k];
+        }
+        for (var k = 0u; k < 4u; k++) {
+            box_pose[env * 7u + 3u + k] = bq[k];
+        }
+        ep.len = select(0u, min(u32(rand01(opt.seed, env, c + 3u) * f32(opt.max_len)), opt.max_len - 1u), opt.mode == MODE_RESET_SPREAD);
+        ep.sum = 0.0;
+        ep.resets += 1u;
+    }
+    episode[env] = ep;
+
+    tree_fk();
+    let fp = 0.5 * (xp[opt.left] + xp[opt.right]);
+    let fq = xr[opt.left];
+    let o = env * N_OBS;
+    let v = array<f32, 14>(fp.x - bp.x, fp.y - bp.y, fp.z - bp.z, fq.x, fq.y, fq.z, fq.w, bp.x, bp.y, bp.z, bq.x, bq.y, bq.z, bq.w);
+    for (var k = 0u; k < N_OBS; k++) {
+        obs[o + k] = v[k];
+    }
+}

@@ -1,0 +1,4 @@
+//! Tasks: what the robot is asked to do, on top of the engine. One file (and one shader) per task.
+
+pub mod gpu;
+pub mod grasp;

@@ -1,0 +1,238 @@
+//! The grasp task on the GPU: against its CPU twin, analytic reward and observation, the reset
+//! distribution, non-finite recovery, and reproducibility from the seed.
+
+mod common;
+
+use burn::tensor::{Tensor, TensorData};
+use common::{Rng, max_abs_diff, random_qpos};
+use grasp_gpu::config::Config;
+use grasp_gpu::cpu;
+use grasp_gpu::rl::env::VecEnv;
+use grasp_gpu::task::gpu::{Episode, MODE_STEP, N_OBS};
+use grasp_gpu::task::grasp::GraspEnv;
+
+fn env(n: usize, seed: u32) -> GraspEnv {
+    let mut cfg = Config::default();
+    cfg.task.seed = seed;
+    GraspEnv::new(&cfg, n).unwrap()
+}
+
+fn read(e: &GraspEnv, h: &cubecl::server::Handle) -> Vec<f32> {
+    e.sim.gpu.read(h).unwrap()
+}
+
+#[test]
+fn task_stage_matches_cpu_twin_on_random_states() {
+    let n = 1024;
+    let e = env(n, 3);
+    e.reset_all(false);
+    let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
+    let mut rng = Rng(9);
+    // random arm states, box poses, and counters: some episodes time out this step, a few states are NaN
+    let mut qpos = random_qpos(m, n, 4);
+    let mut qvel: Vec<f32> = (0..n * m.nv).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    let mut box_pose: Vec<f32> = (0..n)
+        .flat_map(|_| {
+            let q = cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)]);
+            [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), 0.025, q[0], q[1], q[2], q[3]]
+        })
+        .collect();
+    let mut episode: Vec<Episode> = (0..n).map(|i| Episode { len: if i % 7 == 0 { 300 } else { i as u32 % 300 }, resets: i as u32 % 5, sum: rng.uniform(0.0, 2.0), pad0: 0 }).collect();
+    qvel[10 * m.nv + 3] = f32::NAN;
+    qpos[20 * m.nq] = f32::INFINITY;
+    box_pose[30 * 7 + 4] = f32::NAN;
+    gpu.write(&s.qpos, &qpos);
+    gpu.write(&s.qvel, &qvel);
+    gpu.write(&s.box_pose, &box_pose);
+    gpu.write(&e.episode, &episode);
+    let mut ctrl: Vec<f32> = read(&e, &s.ctrl);
+    for h in [&e.obs, &e.reward, &e.done, &e.time_out, &e.final_sum, &e.final_len] {
+        let len = read(&e, h).len();
+        gpu.write(h, &vec![f32::NAN; len]);
+    }
+    e.task(MODE_STEP);
+
+    let (mut obs, mut reward, mut done, mut tout, mut fsum, mut flen) = (vec![0.0; n * N_OBS], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut nonfinite = 0;
+    let home = Config::default().control.default_qpos;
+    let opt = grasp_gpu::task::gpu::TaskOpt { mode: MODE_STEP, ..e.opt };
+    cpu::grasp_task::grasp_task(
+        &m.bodies,
+        m.nq,
+        &opt,
+        &home,
+        cpu::grasp_task::Buffers {
+            qpos: &mut qpos,
+            qvel: &mut qvel,
+            ctrl: &mut ctrl,
+            box_pose: &mut box_pose,
+            episode: &mut episode,
+            obs: &mut obs,
+            reward: &mut reward,
+            done: &mut done,
+            time_out: &mut tout,
+            final_sum: &mut fsum,
+            final_len: &mut flen,
+            nonfinite: &mut nonfinite,
+        },
+    );
+    assert_eq!(e.nonfinite_count().unwrap(), 3);
+    assert_eq!(nonfinite, 3);
+    // exact: flags, counters, reset states (copies and the same integer hash)
+    assert_eq!(read(&e, &e.done), done);
+    assert_eq!(read(&e, &e.time_out), tout);
+    assert_eq!(read(&e, &e.final_len), flen);
+    assert_eq!(gpu.read::<Episode>(&e.episode).unwrap().iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>(), episode.iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>());
+    assert!(done.iter().filter(|&&d| d == 1.0).count() > n / 10, "some episodes must end");
+    // f32 formulas with transcendental functions: a few ulps apart
+    let close = |name: &str, a: &[f32], b: &[f32], tol: f32| {
+        let d = max_abs_diff(a, b);
+        assert!(d <= tol, "{name}: {d:e}");
+    };
+    close("reward", &read(&e, &e.reward), &reward, 1e-7);
+    close("final_sum", &read(&e, &e.final_sum), &fsum, 1e-5);
+    close("obs", &read(&e, &e.obs), &obs, 1e-5);
+    close("qpos", &read(&e, &s.qpos), &qpos, 0.0);
+    close("qvel", &read(&e, &s.qvel), &qvel, 0.0);
+    close("ctrl", &read(&e, &s.ctrl), &ctrl, 0.0);
+    close("box_pose", &read(&e, &s.box_pose), &box_pose, 1e-6);
+    for i in [10, 20, 30] {
+        assert_eq!((done[i], tout[i], reward[i]), (1.0, 0.0, 0.0), "non-finite env {i}");
+    }
+}
+
+#[test]
+fn reward_is_dt_when_the_frames_coincide_and_obs_starts_with_finger_minus_box() {
+    let n = 8;
+    let e = env(n, 1);
+    e.reset_all(false);
+    let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
+    let qpos = random_qpos(m, n, 8);
+    gpu.write(&s.qpos, &qpos);
+    // the box placed exactly on each environment's gripper frame
+    let mut t = cpu::tree::Tree::new(&m.bodies, m.nq);
+    let box_pose: Vec<f32> = qpos
+        .chunks(m.nq)
+        .flat_map(|q| {
+            t.q.copy_from_slice(q);
+            t.fk(&m.bodies);
+            let (l, r) = (t.xp[m.left_finger], t.xp[m.right_finger]);
+            let g = t.xr[m.left_finger];
+            [0.5 * (l[0] + r[0]), 0.5 * (l[1] + r[1]), 0.5 * (l[2] + r[2]) - e.opt.tip_offset, g[0], g[1], g[2], g[3]]
+        })
+        .collect();
+    gpu.write(&s.box_pose, &box_pose);
+    e.task(MODE_STEP);
+    e.sim.kinematics(s);
+    let reward = read(&e, &e.reward);
+    for r in &reward {
+        // the GPU's own FK against the CPU's leaves the frames ~1e-6 m apart: exp(-1e-5) of dt
+        assert!((r - e.opt.dt).abs() < 1e-7, "reward {r} != dt {}", e.opt.dt);
+    }
+    let (obs, xpos, bp) = (read(&e, &e.obs), read(&e, &s.xpos), read(&e, &s.box_pose));
+    let nb = m.n_body();
+    for i in 0..n {
+        for k in 0..3 {
+            let fp = 0.5 * (xpos[(i * nb + m.left_finger) * 3 + k] + xpos[(i * nb + m.right_finger) * 3 + k]);
+            assert_eq!(obs[i * N_OBS + k], fp - bp[i * 7 + k], "env {i} axis {k}");
+        }
+    }
+}
+
+#[test]
+fn ten_thousand_resets_fill_the_reset_ranges() {
+    let n = 10_000;
+    let e = env(n, 1);
+    e.reset_all(false);
+    let bp = read(&e, &e.state.box_pose);
+    let cfg = Config::default().task;
+    let (mut xs, mut ys, mut yaws) = (Vec::new(), Vec::new(), Vec::new());
+    for p in bp.chunks(7) {
+        xs.push(p[0]);
+        ys.push(p[1]);
+        assert_eq!(p[2], 0.025);
+        let norm = (p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6]).sqrt();
+        assert!((norm - 1.0).abs() < 1e-6, "quaternion norm {norm}");
+        // q_yaw * q_down = (0, cos(yaw/2), sin(yaw/2), 0)
+        assert!(p[3].abs() < 1e-7 && p[6].abs() < 1e-7, "not face down: {p:?}");
+        yaws.push(2.0 * p[5].atan2(p[4]));
+    }
+    for (name, v, [lo, hi]) in [("x", &xs, cfg.box_x), ("y", &ys, cfg.box_y), ("yaw", &yaws, cfg.box_yaw)] {
+        let w = hi - lo;
+        let (min, max) = v.iter().fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        let mean = v.iter().sum::<f32>() / v.len() as f32;
+        assert!(min >= lo && max <= hi, "{name} outside [{lo}, {hi}]: {min}..{max}");
+        assert!(min - lo < 0.01 * w && hi - max < 0.01 * w, "{name} does not fill its range: {min}..{max}");
+        assert!((mean - 0.5 * (lo + hi)).abs() < 0.02 * w, "{name} mean {mean}");
+    }
+}
+
+fn actions(n: usize, rng: &mut Rng, e: &GraspEnv) -> Tensor<2> {
+    let a: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    Tensor::from_data(TensorData::new(a, [n, 6]), &e.sim.gpu.device)
+}
+
+#[test]
+fn nan_in_one_environment_resets_only_it_and_is_counted() {
+    let n = 16;
+    let (mut a, mut b) = (env(n, 2), env(n, 2));
+    a.reset(false).unwrap();
+    b.reset(false).unwrap();
+    let mut rng = Rng(1);
+    for _ in 0..5 {
+        let act = actions(n, &mut rng, &a);
+        a.step(act.clone()).unwrap();
+        b.step(act).unwrap();
+    }
+    // poison env 5 of `a` only
+    let nv = a.sim.model.nv;
+    let mut qvel = read(&a, &a.state.qvel);
+    qvel[5 * nv + 2] = f32::NAN;
+    a.sim.gpu.write(&a.state.qvel, &qvel);
+    let act = actions(n, &mut rng, &a);
+    let sa = a.step(act.clone()).unwrap();
+    b.step(act).unwrap();
+    assert_eq!(a.nonfinite_count().unwrap(), 1);
+    assert_eq!(b.nonfinite_count().unwrap(), 0);
+    let done = sa.done.into_data().try_to_vec::<f32>().unwrap();
+    let reward = sa.reward.into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!((done[5], reward[5]), (1.0, 0.0));
+    let (qa, qb) = (read(&a, &a.state.qpos), read(&b, &b.state.qpos));
+    assert_eq!(&qa[5 * nv..6 * nv], &Config::default().control.default_qpos[..], "env 5 back home");
+    for i in (0..n).filter(|&i| i != 5) {
+        assert_eq!(&qa[i * nv..(i + 1) * nv], &qb[i * nv..(i + 1) * nv], "env {i} must be untouched");
+        assert_eq!(done[i], 0.0);
+    }
+    assert!(qa.iter().all(|x| x.is_finite()));
+}
+
+fn run(seed: u32, n: usize, steps: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut e = env(n, seed);
+    let first_boxes = {
+        e.reset(true).unwrap();
+        read(&e, &e.state.box_pose)
+    };
+    let mut rng = Rng(77);
+    let mut trace = Vec::new();
+    for k in 0..steps {
+        let s = e.step(actions(n, &mut rng, &e)).unwrap();
+        if k % 50 == 49 || k == steps - 1 {
+            trace.extend(s.obs.get("policy").unwrap().clone().into_data().try_to_vec::<f32>().unwrap());
+        }
+    }
+    (first_boxes, trace)
+}
+
+#[test]
+fn same_seed_same_actions_same_observations_and_another_seed_differs() {
+    let (n, steps) = (32, 300);
+    let (boxes1, obs1) = run(1, n, steps);
+    let (boxes1b, obs1b) = run(1, n, steps);
+    assert_eq!(boxes1, boxes1b);
+    assert_eq!(obs1, obs1b, "same seed and actions must give the same observations");
+    let (boxes2, _) = run(2, n, 1);
+    assert_ne!(boxes1, boxes2, "another seed must place the boxes elsewhere");
+    // a given env index draws the same numbers whatever the number of environments
+    let (boxes_small, _) = run(1, 8, 1);
+    assert_eq!(&boxes1[..8 * 7], &boxes_small[..]);
+}
