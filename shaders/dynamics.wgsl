@@ -1,5 +1,5 @@
 // One physics substep of the articulated arm, one thread per environment (no contacts yet):
-// kinematics, mass matrix (with armature), bias forces (gravity, Coriolis and centrifugal, by
+// kinematics, mass matrix (composite rigid bodies, with armature), bias forces (gravity, Coriolis and centrifugal, by
 // recursive Newton-Euler), PD actuators with force limits, joint damping, then MuJoCo's implicitfast
 // step: (M + h (damping + kv of unsaturated actuators)) qacc = f, qvel += h qacc, then joint limits,
 // then qpos += h qvel.
@@ -46,33 +46,78 @@ var<private> lim_rhs: array<f32, MAX_DOF>;
 var<private> lim_lambda: array<f32, MAX_DOF>;
 var<private> lim_col: array<f32, 256>;        // column r of (M + h D)^-1 for row r, MAX_DOF each
 
-// The body's inertia about its centre of mass, in world axes, times v.
-fn inertia_world(b: u32, v: vec3<f32>) -> vec3<f32> {
-    let r = xr[b];
-    let l = quat_rotate(vec4<f32>(r.x, -r.yzw), v);
-    let d = bodies[b].inertia.xyz;
-    let o = bodies[b].inertia_off.xyz; // ixy, ixz, iyz
-    let il = vec3<f32>(d.x * l.x + o.x * l.y + o.y * l.z, o.x * l.x + d.y * l.y + o.z * l.z, o.y * l.x + o.z * l.y + d.z * l.z);
-    return quat_rotate(r, il);
+var<private> inert: array<mat3x3<f32>, MAX_BODY>; // body inertia about its centre of mass, world axes
+var<private> cmass: array<f32, MAX_BODY>;          // subtree mass
+var<private> cmc: array<vec3<f32>, MAX_BODY>;      // subtree mass times centre of mass, world
+var<private> cio: array<mat3x3<f32>, MAX_BODY>;    // subtree inertia about the world origin
+
+// A joint's motion: angular velocity and the velocity of the point at the world origin, per unit qdot.
+struct Motion {
+    w: vec3<f32>,
+    v: vec3<f32>,
 }
 
-// lin_a <- M = sum over bodies of m Jc^T Jc + Jw^T I Jw, plus armature on the diagonal.
+fn motion(b: u32) -> Motion {
+    let a = joint_axis(b);
+    if bodies[b].jnt_type == JNT_HINGE {
+        return Motion(a, cross(xp[b], a));
+    }
+    return Motion(vec3<f32>(0.0), a);
+}
+
+fn body_inertia(b: u32) -> mat3x3<f32> {
+    let r = xr[b];
+    let rm = mat3x3<f32>(quat_rotate(r, vec3<f32>(1.0, 0.0, 0.0)), quat_rotate(r, vec3<f32>(0.0, 1.0, 0.0)), quat_rotate(r, vec3<f32>(0.0, 0.0, 1.0)));
+    let d = bodies[b].inertia.xyz;
+    let o = bodies[b].inertia_off.xyz; // ixy, ixz, iyz
+    let ib = mat3x3<f32>(vec3<f32>(d.x, o.x, o.y), vec3<f32>(o.x, d.y, o.z), vec3<f32>(o.y, o.z, d.z));
+    return rm * ib * transpose(rm);
+}
+
+// lin_a <- M by the composite rigid body algorithm, in world coordinates about the world origin:
+// M[i][j] = S_j . (I_subtree(i) S_i) for every dof j on the path from dof i to the root; plus armature.
+// Also fills `inert`, which rne() reuses.
 fn mass_matrix(nv: u32) {
     for (var i = 0u; i < nv * nv; i++) {
         lin_a[i] = 0.0;
     }
     for (var b = 0u; b < n_body(); b++) {
         let m = bodies[b].com_mass.w;
-        tree_jacobian(b, xp[b] + quat_rotate(xr[b], bodies[b].com_mass.xyz));
-        for (var i = 0u; i < nv; i++) {
-            let iw = inertia_world(b, jang[i]);
-            for (var j = 0u; j <= i; j++) {
-                let v = m * dot(jlin[i], jlin[j]) + dot(iw, jang[j]);
-                lin_a[i * nv + j] += v;
-                if j != i {
-                    lin_a[j * nv + i] += v;
-                }
+        let c = xp[b] + quat_rotate(xr[b], bodies[b].com_mass.xyz);
+        inert[b] = body_inertia(b);
+        cmass[b] = m;
+        cmc[b] = m * c;
+        let cc = mat3x3<f32>(c * c.x, c * c.y, c * c.z);
+        let id = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
+        cio[b] = inert[b] + (id * dot(c, c) - cc) * m;
+    }
+    for (var k = 0u; k < n_body(); k++) {
+        let b = n_body() - 1u - k;
+        let p = bodies[b].parent;
+        if p >= 0 {
+            cmass[p] += cmass[b];
+            cmc[p] += cmc[b];
+            cio[p] += cio[b];
+        }
+    }
+    for (var b = 0u; b < n_body(); b++) {
+        let i = bodies[b].dof_adr;
+        if bodies[b].jnt_type == JNT_FIXED || i >= nv {
+            continue;
+        }
+        let s = motion(b);
+        let l = cio[b] * s.w + cross(cmc[b], s.v);     // angular momentum about the origin
+        let p = cmass[b] * s.v + cross(s.w, cmc[b]);   // linear momentum
+        var k = i32(b);
+        for (var guard = 0u; k >= 0 && guard < MAX_BODY; guard++) {
+            let j = bodies[k].dof_adr;
+            if bodies[k].jnt_type != JNT_FIXED && j < nv {
+                let sj = motion(u32(k));
+                let v = dot(sj.w, l) + dot(sj.v, p);
+                lin_a[i * nv + j] = v;
+                lin_a[j * nv + i] = v;
             }
+            k = bodies[k].parent;
         }
     }
     for (var i = 0u; i < nv; i++) {
@@ -113,7 +158,7 @@ fn rne(nv: u32) {
         let r = quat_rotate(xr[b], body.com_mass.xyz);
         let f = body.com_mass.w * (ab + cross(wdb, r) + cross(wb, cross(wb, r)));
         fb[b] = f;
-        nb[b] = inertia_world(b, wdb) + cross(wb, inertia_world(b, wb)) + cross(r, f);
+        nb[b] = inert[b] * wdb + cross(wb, inert[b] * wb) + cross(r, f);
     }
     // Children come after parents: walking backwards, each subtree is complete when reached.
     for (var k = 0u; k < n_body(); k++) {

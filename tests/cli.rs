@@ -97,14 +97,23 @@ fn info_names_the_adapter() {
     assert!(text.contains("max storage buffer binding"), "{text}");
 }
 
-#[test]
-fn bench_json_has_the_contract_fields() {
-    let o = bin().args(["bench", "physics", "--envs", "64", "--steps", "2", "--warmup", "1", "--cpu-seconds", "0.01", "--json"]).output().unwrap();
+fn bench_json(what: &str, extra: &[&str]) -> serde_json::Value {
+    let o = bin().args(["bench", what, "--envs", "64", "--steps", "2", "--warmup", "1", "--json"]).args(extra).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    for k in ["envs", "steps", "seconds", "env_steps_per_s", "adapter", "cpu_env_steps_per_s", "speedup"] {
+    for k in ["envs", "steps", "seconds", "env_steps_per_s", "adapter"] {
         assert!(!v[k].is_null(), "missing {k}: {v}");
     }
     assert_eq!((v["envs"].as_u64(), v["steps"].as_u64()), (Some(64), Some(2)));
     assert!(v["env_steps_per_s"].as_f64().unwrap() > 0.0);
+    v
+}
+
+#[test]
+fn bench_json_has_the_contract_fields() {
+    let v = bench_json("physics", &["--cpu-seconds", "0.01"]);
+    for k in ["cpu_env_steps_per_s", "speedup"] {
+        assert!(!v[k].is_null(), "missing {k}: {v}");
+    }
+    assert_eq!(bench_json("env", &[])["bench"], "env");
 }

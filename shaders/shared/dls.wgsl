@@ -6,30 +6,39 @@
 
 var<private> dq: array<f32, MAX_DOF>;
 
-// Row a (0..3 linear, 3..6 angular), column i of the Jacobian.
-fn jrow(a: u32, i: u32) -> f32 {
-    return select(jang[i][a - 3u], jlin[i][min(a, 2u)], a < 3u);
+fn outer(a: vec3<f32>, b: vec3<f32>) -> mat3x3<f32> {
+    return mat3x3<f32>(a * b.x, a * b.y, a * b.z);
 }
 
 fn dls(dx: array<f32, 6>, lambda: f32) {
     let nv = n_dof();
-    for (var a = 0u; a < 6u; a++) {
-        for (var b = 0u; b < 6u; b++) {
-            var s = select(0.0, lambda * lambda, a == b);
-            for (var i = 0u; i < nv; i++) {
-                s += jrow(a, i) * jrow(b, i);
-            }
-            lin_a[a * 6u + b] = s;
+    // J J^T in 3x3 blocks: [[ll, la], [la^T, aa]]
+    var ll = mat3x3<f32>();
+    var la = mat3x3<f32>();
+    var aa = mat3x3<f32>();
+    for (var i = 0u; i < nv; i++) {
+        ll += outer(jlin[i], jlin[i]);
+        la += outer(jlin[i], jang[i]);
+        aa += outer(jang[i], jang[i]);
+    }
+    let l2 = lambda * lambda;
+    for (var r = 0u; r < 3u; r++) {
+        for (var c = 0u; c < 3u; c++) {
+            let d = select(0.0, l2, r == c);
+            lin_a[r * 6u + c] = ll[c][r] + d;
+            lin_a[r * 6u + c + 3u] = la[c][r];
+            lin_a[(r + 3u) * 6u + c] = la[r][c];
+            lin_a[(r + 3u) * 6u + c + 3u] = aa[c][r] + d;
         }
+    }
+    for (var a = 0u; a < 6u; a++) {
         lin_x[a] = dx[a];
     }
     chol_factor(6u);
     chol_solve(6u);
+    let yl = vec3<f32>(lin_x[0], lin_x[1], lin_x[2]);
+    let ya = vec3<f32>(lin_x[3], lin_x[4], lin_x[5]);
     for (var i = 0u; i < nv; i++) {
-        var s = 0.0;
-        for (var a = 0u; a < 6u; a++) {
-            s += jrow(a, i) * lin_x[a];
-        }
-        dq[i] = s;
+        dq[i] = dot(jlin[i], yl) + dot(jang[i], ya);
     }
 }

@@ -1,11 +1,17 @@
-//! `grasp-gpu bench physics --envs N --steps K [--json]`: control steps per second of the physics
-//! (substeps + kinematics + Jacobian) on the GPU, and of the single-thread CPU twin in the same run.
+//! `grasp-gpu bench physics|env --envs N --steps K [--json]`: control steps per second on the GPU.
+//! physics: substeps + kinematics + Jacobian, next to the single-thread CPU twin in the same run.
+//! env: the grasp task's whole step (action IK, physics, task, kinematics) under random actions
+//! drawn by Burn on the device each step.
 //! `--json` prints one object on stdout: bench, envs, steps, seconds, env_steps_per_s, adapter,
-//! backend, cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup (a public contract: extend only).
+//! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env substeps and
+//! stages_ms (each stage of the step alone, ms per call). A public contract: extend only.
 
 use crate::config::Config;
 use crate::cpu;
+use crate::rl::env::VecEnv;
 use crate::sim::Sim;
+use crate::task::grasp::GraspEnv;
+use burn::tensor::{Distribution, Tensor};
 use anyhow::{Result, bail};
 use serde_json::json;
 use std::time::{Duration, Instant};
@@ -35,12 +41,73 @@ pub struct Args {
 #[derive(clap::ValueEnum, Clone, Debug)]
 pub enum What {
     Physics,
+    Env,
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     if args.envs == 0 || args.steps == 0 {
         bail!("--envs and --steps must be at least 1");
     }
+    match args.what {
+        What::Physics => physics(cfg, args),
+        What::Env => env(cfg, args),
+    }
+}
+
+/// Times `steps` calls of `f` after `warmup` untimed ones, the GPU finished at both ends.
+fn timed(gpu: &crate::gpu::Gpu, warmup: usize, steps: usize, mut f: impl FnMut()) -> Result<f64> {
+    for _ in 0..warmup {
+        f();
+    }
+    gpu.sync()?;
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        f();
+    }
+    gpu.sync()?;
+    Ok(t0.elapsed().as_secs_f64())
+}
+
+fn env(cfg: &Config, args: &Args) -> Result<()> {
+    let mut env = GraspEnv::new(cfg, args.envs)?;
+    env.reset(true)?;
+    let (n, device) = (args.envs, env.sim.gpu.device.clone());
+    let seconds = timed(env.sim.gpu, args.warmup, args.steps, || {
+        let actions = Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
+        env.step(actions).expect("actions have the env's shape");
+    })?;
+    let rate = (n * args.steps) as f64 / seconds;
+
+    // Where the time goes: each stage of the step alone, milliseconds per call.
+    let (sim, state) = (&env.sim, &env.state);
+    let action = sim.gpu.handle(Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device));
+    let k = args.steps.max(1);
+    let ms = |f: &mut dyn FnMut()| timed(sim.gpu, 1, k, f).map(|s| s * 1e3 / k as f64);
+    let stages = [
+        ("actions", ms(&mut || drop(sim.gpu.handle(Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device))))?),
+        ("ik", ms(&mut || sim.ik_step(state, &action))?),
+        ("dynamics", ms(&mut || sim.dynamics(state))?),
+        ("task", ms(&mut || env.task(crate::task::gpu::MODE_STEP))?),
+        ("kinematics", ms(&mut || sim.kinematics(state))?),
+        ("jacobian", ms(&mut || sim.hand_jacobian(state))?),
+    ];
+    let adapter = &sim.gpu.adapter;
+    if args.json {
+        let stages_ms: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
+        println!(
+            "{}",
+            json!({"bench": "env", "envs": n, "steps": args.steps, "seconds": seconds, "env_steps_per_s": rate,
+                   "adapter": adapter.name, "backend": format!("{:?}", adapter.backend), "substeps": sim.substeps, "stages_ms": stages_ms})
+        );
+    } else {
+        println!("grasp env on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
+        let list: Vec<String> = stages.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
+        println!("ms per call (dynamics runs {} times a step): {}", sim.substeps, list.join(", "));
+    }
+    Ok(())
+}
+
+fn physics(cfg: &Config, args: &Args) -> Result<()> {
     let sim = Sim::new(cfg)?;
     let n = args.envs;
     // The home pose, each environment driven towards its own nearby target.
@@ -49,16 +116,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let state = sim.state(n);
     state.set_qpos(sim.gpu, &qpos);
     state.set_ctrl(sim.gpu, &ctrl);
-    for _ in 0..args.warmup {
-        sim.step(&state);
-    }
-    sim.gpu.sync()?;
-    let t0 = Instant::now();
-    for _ in 0..args.steps {
-        sim.step(&state);
-    }
-    sim.gpu.sync()?;
-    let seconds = t0.elapsed().as_secs_f64();
+    let seconds = timed(sim.gpu, args.warmup, args.steps, || sim.step(&state))?;
 
     let (cpu_steps, cpu_seconds) = cpu_twin(&sim, &qpos, &ctrl, args.steps, Duration::from_secs_f64(args.cpu_seconds));
     let rate = (n * args.steps) as f64 / seconds;

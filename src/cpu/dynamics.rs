@@ -16,37 +16,91 @@ pub struct Outputs<'a> {
     pub qfrc_bias: &'a mut [f32],
 }
 
-fn inertia_world(body: &Body, r: [f32; 4], v: V3) -> V3 {
-    let l = quat_rotate([r[0], -r[1], -r[2], -r[3]], v);
-    let (d, o) = (body.inertia, body.inertia_off);
-    let il = [d[0] * l[0] + o[0] * l[1] + o[1] * l[2], o[0] * l[0] + d[1] * l[1] + o[2] * l[2], o[1] * l[0] + o[2] * l[1] + d[2] * l[2]];
-    quat_rotate(r, il)
+/// 3x3 matrix as three columns, as WGSL's mat3x3.
+type M3 = [V3; 3];
+
+fn m3_mul_v(m: &M3, v: V3) -> V3 {
+    add(add(scale(m[0], v[0]), scale(m[1], v[1])), scale(m[2], v[2]))
 }
 
-fn mass_matrix(bodies: &[Body], dofs: &[Dof], t: &mut Tree, a: &mut [f32]) {
+fn m3_mul(a: &M3, b: &M3) -> M3 {
+    [m3_mul_v(a, b[0]), m3_mul_v(a, b[1]), m3_mul_v(a, b[2])]
+}
+
+fn m3_transpose(m: &M3) -> M3 {
+    std::array::from_fn(|c| std::array::from_fn(|r| m[r][c]))
+}
+
+fn m3_add(a: &M3, b: &M3) -> M3 {
+    std::array::from_fn(|c| add(a[c], b[c]))
+}
+
+/// Motion of body b's joint per unit qdot: (angular velocity, velocity of the world origin point).
+fn motion(bodies: &[Body], t: &Tree, b: usize) -> (V3, V3) {
+    let a = t.joint_axis(bodies, b);
+    if bodies[b].jnt_type == JNT_HINGE { (a, cross(t.xp[b], a)) } else { ([0.0; 3], a) }
+}
+
+fn body_inertia(body: &Body, r: [f32; 4]) -> M3 {
+    let rm: M3 = [quat_rotate(r, [1.0, 0.0, 0.0]), quat_rotate(r, [0.0, 1.0, 0.0]), quat_rotate(r, [0.0, 0.0, 1.0])];
+    let (d, o) = (body.inertia, body.inertia_off);
+    let ib: M3 = [[d[0], o[0], o[1]], [o[0], d[1], o[2]], [o[1], o[2], d[2]]];
+    m3_mul(&m3_mul(&rm, &ib), &m3_transpose(&rm))
+}
+
+/// Composite rigid body mass matrix (as mass_matrix in the shader); returns each body's world inertia.
+fn mass_matrix(bodies: &[Body], dofs: &[Dof], t: &Tree, a: &mut [f32]) -> Vec<M3> {
     let nv = dofs.len();
     a.fill(0.0);
+    let nb = bodies.len();
+    let (mut inert, mut cmass, mut cmc, mut cio) = (Vec::with_capacity(nb), vec![0.0; nb], vec![[0.0; 3]; nb], Vec::with_capacity(nb));
     for (b, body) in bodies.iter().enumerate() {
         let m = body.com_mass[3];
         let c = add(t.xp[b], quat_rotate(t.xr[b], xyz(body.com_mass)));
-        t.jacobian(bodies, b, c);
-        for i in 0..nv {
-            let iw = inertia_world(body, t.xr[b], t.jang[i]);
-            for j in 0..=i {
-                let v = m * dot(t.jlin[i], t.jlin[j]) + dot(iw, t.jang[j]);
-                a[i * nv + j] += v;
-                if j != i {
-                    a[j * nv + i] += v;
-                }
+        inert.push(body_inertia(body, t.xr[b]));
+        cmass[b] = m;
+        cmc[b] = scale(c, m);
+        let cc: M3 = [scale(c, c[0]), scale(c, c[1]), scale(c, c[2])];
+        let c2 = dot(c, c);
+        let shift: M3 = std::array::from_fn(|col| std::array::from_fn(|row| ((if row == col { c2 } else { 0.0 }) - cc[col][row]) * m));
+        cio.push(m3_add(&inert[b], &shift));
+    }
+    for b in (0..nb).rev() {
+        if bodies[b].parent >= 0 {
+            let p = bodies[b].parent as usize;
+            cmass[p] += cmass[b];
+            cmc[p] = add(cmc[p], cmc[b]);
+            cio[p] = m3_add(&cio[p], &cio[b]);
+        }
+    }
+    for (b, body) in bodies.iter().enumerate() {
+        let i = body.dof_adr as usize;
+        if body.jnt_type == JNT_FIXED || i >= nv {
+            continue;
+        }
+        let (w, v) = motion(bodies, t, b);
+        let l = add(m3_mul_v(&cio[b], w), cross(cmc[b], v));
+        let p = add(scale(v, cmass[b]), cross(w, cmc[b]));
+        let mut k = b as i32;
+        while k >= 0 {
+            let kb = &bodies[k as usize];
+            let j = kb.dof_adr as usize;
+            if kb.jnt_type != JNT_FIXED && j < nv {
+                let (wj, vj) = motion(bodies, t, k as usize);
+                let val = dot(wj, l) + dot(vj, p);
+                a[i * nv + j] = val;
+                a[j * nv + i] = val;
             }
+            k = kb.parent;
         }
     }
     for (i, d) in dofs.iter().enumerate() {
         a[i * nv + i] += d.armature;
     }
+    inert
 }
 
-fn rne(bodies: &[Body], nv: usize, opt: &Opt, t: &Tree, qd: &[f32], bias: &mut [f32]) {
+fn rne(bodies: &[Body], nv: usize, opt: &Opt, t: &Tree, inert: &[M3], qd: &[f32], bias: &mut [f32]) {
     let nb = bodies.len();
     let (mut w, mut wd, mut acc) = (vec![[0.0; 3]; nb], vec![[0.0; 3]; nb], vec![[0.0; 3]; nb]);
     let (mut fb, mut nbt) = (vec![[0.0; 3]; nb], vec![[0.0; 3]; nb]);
@@ -72,7 +126,7 @@ fn rne(bodies: &[Body], nv: usize, opt: &Opt, t: &Tree, qd: &[f32], bias: &mut [
         let r = quat_rotate(t.xr[b], xyz(body.com_mass));
         let f = scale(add(add(ab, cross(wdb, r)), cross(wb, cross(wb, r))), body.com_mass[3]);
         fb[b] = f;
-        nbt[b] = add(add(inertia_world(body, t.xr[b], wdb), cross(wb, inertia_world(body, t.xr[b], wb))), cross(r, f));
+        nbt[b] = add(add(m3_mul_v(&inert[b], wdb), cross(wb, m3_mul_v(&inert[b], wb))), cross(r, f));
     }
     for b in (0..nb).rev() {
         let body = &bodies[b];
@@ -136,8 +190,8 @@ pub fn dynamics(bodies: &[Body], dofs: &[Dof], opt: &Opt, qpos: &mut [f32], qvel
         let (q, qd) = (&mut qpos[env * nv..][..nv], &mut qvel[env * nv..][..nv]);
         t.q.copy_from_slice(q);
         t.fk(bodies);
-        mass_matrix(bodies, dofs, &mut t, &mut a);
-        rne(bodies, nv, opt, &t, qd, &mut bias);
+        let inert = mass_matrix(bodies, dofs, &t, &mut a);
+        rne(bodies, nv, opt, &t, &inert, qd, &mut bias);
         out.qm[env * nv * nv..][..nv * nv].copy_from_slice(&a);
         out.qfrc_bias[env * nv..][..nv].copy_from_slice(&bias);
         for (i, d) in dofs.iter().enumerate() {

@@ -1,35 +1,44 @@
 //! Twins of shaders/shared/dls.wgsl, shaders/ik.wgsl and shaders/ik_solve.wgsl.
 
 use super::linalg::{chol_factor, chol_solve};
-use super::math::{V3, quat_mul, quat_normalize};
+use super::math::{V3, dot, quat_mul, quat_normalize};
 use super::tree::Tree;
 use crate::model::gpu::{Body, Dof, IkOpt};
 
 const MAX_STEP_POS: f32 = 0.1;
 const MAX_STEP_ROT: f32 = 0.5;
 
-fn jrow(t: &Tree, a: usize, i: usize) -> f32 {
-    if a < 3 { t.jlin[i][a] } else { t.jang[i][a - 3] }
-}
-
 /// dls: dq = J^T (J J^T + lambda^2 I)^-1 dx on the Jacobian in `t`.
 pub fn dls(t: &Tree, dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
     let nv = dq.len();
-    let mut a = [0.0f32; 36];
-    for r in 0..6 {
-        for c in 0..6 {
-            let mut s = if r == c { lambda * lambda } else { 0.0 };
-            for i in 0..nv {
-                s += jrow(t, r, i) * jrow(t, c, i);
+    // J J^T in 3x3 blocks, m[col][row] as WGSL's mat3x3: ll = sum jl jl^T, la = sum jl ja^T, aa = sum ja ja^T
+    let (mut ll, mut la, mut aa) = ([[0.0f32; 3]; 3], [[0.0f32; 3]; 3], [[0.0f32; 3]; 3]);
+    for i in 0..nv {
+        let (l, g) = (t.jlin[i], t.jang[i]);
+        for c in 0..3 {
+            for r in 0..3 {
+                ll[c][r] += l[r] * l[c];
+                la[c][r] += l[r] * g[c];
+                aa[c][r] += g[r] * g[c];
             }
-            a[r * 6 + c] = s;
+        }
+    }
+    let l2 = lambda * lambda;
+    let mut a = [0.0f32; 36];
+    for r in 0..3 {
+        for c in 0..3 {
+            let d = if r == c { l2 } else { 0.0 };
+            a[r * 6 + c] = ll[c][r] + d;
+            a[r * 6 + c + 3] = la[c][r];
+            a[(r + 3) * 6 + c] = la[r][c];
+            a[(r + 3) * 6 + c + 3] = aa[c][r] + d;
         }
     }
     let mut x = dx;
     chol_factor(&mut a, 6);
     chol_solve(&a, 6, &mut x);
     for (i, d) in dq.iter_mut().enumerate() {
-        *d = (0..6).map(|r| jrow(t, r, i) * x[r]).fold(0.0, |s, v| s + v);
+        *d = dot(t.jlin[i], [x[0], x[1], x[2]]) + dot(t.jang[i], [x[3], x[4], x[5]]);
     }
 }
 
