@@ -1,6 +1,7 @@
 //! The grasp task (SPEC): bring the open gripper to a graspable pose over a randomly placed box.
-//! One step: action IK -> physics substeps -> grasp_task.wgsl (reward, done, resets, observations)
-//! -> kinematics for the new state. No host copy: actions, observations, rewards and flags are Burn
+//! One step: action IK -> physics substeps -> grasp_task.wgsl (reward, done, resets, observations).
+//! The IK and the task compute the poses they need themselves, so the step skips the kinematics
+//! stage: `sim.forward` refreshes xpos/xquat for whoever draws the scene. No host copy: actions, observations, rewards and flags are Burn
 //! tensors over the GPU buffers.
 //!
 //! | buffer    | shape        | meaning                                               | unit    |
@@ -115,7 +116,6 @@ impl GraspEnv {
     /// Resets every environment (counters at 0, or spread over [0, episode length)).
     pub fn reset_all(&self, spread_episodes: bool) {
         self.task(if spread_episodes { MODE_RESET_SPREAD } else { MODE_RESET });
-        self.sim.forward(&self.state);
     }
 
     /// One control step with the actions in `action` (n_env, 6).
@@ -123,7 +123,6 @@ impl GraspEnv {
         self.sim.ik_step(&self.state, action);
         self.sim.physics(&self.state);
         self.task(MODE_STEP);
-        self.sim.forward(&self.state);
     }
 
     /// Environments reset so far because their state was not finite.
