@@ -5,6 +5,24 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// Bad input from the user (a config, an input file, an argument): exit code 2.
+#[derive(Debug)]
+pub struct InputError(pub String);
+
+impl InputError {
+    pub fn wrap(e: anyhow::Error) -> anyhow::Error {
+        anyhow::Error::new(InputError(format!("{e:#}")))
+    }
+}
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for InputError {}
+
 /// The default configuration file, relative to the crate root.
 pub const DEFAULT_CONFIG: &str = "configs/grasp.toml";
 
@@ -16,6 +34,63 @@ pub struct Config {
     pub control: ControlConfig,
     pub ik: IkConfig,
     pub task: TaskConfig,
+    pub ppo: PpoConfig,
+}
+
+/// Stage 1, the PPO teacher (the rsl_rl recipe of SPEC).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    pub experiment: String,
+    pub num_envs: usize,
+    pub max_iterations: usize,
+    pub steps_per_env: usize,
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+    /// Initial action standard deviation (one learned value per action dimension).
+    pub init_std: f32,
+    pub clip: f32,
+    pub gamma: f32,
+    pub lam: f32,
+    pub learning_rate: f64,
+    /// "adaptive" (KL-driven, as rsl_rl) or "fixed".
+    pub schedule: String,
+    pub desired_kl: f32,
+    pub entropy_coef: f32,
+    pub value_loss_coef: f32,
+    pub clipped_value_loss: bool,
+    pub max_grad_norm: f32,
+    pub epochs: usize,
+    pub mini_batches: usize,
+    /// Checkpoint every this many iterations (and at the end).
+    pub save_interval: usize,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            experiment: "grasp".into(),
+            num_envs: 2048,
+            max_iterations: 300,
+            steps_per_env: 24,
+            actor_hidden: vec![256, 256, 128],
+            critic_hidden: vec![256, 256, 128],
+            init_std: 1.0,
+            clip: 0.2,
+            gamma: 0.99,
+            lam: 0.95,
+            learning_rate: 3e-4,
+            schedule: "adaptive".into(),
+            desired_kl: 0.01,
+            entropy_coef: 0.0,
+            value_loss_coef: 1.0,
+            clipped_value_loss: true,
+            max_grad_norm: 1.0,
+            epochs: 5,
+            mini_batches: 4,
+            save_interval: 100,
+        }
+    }
 }
 
 /// The grasp task: reset distribution, episode, reward (SPEC "Reset", "Reward").
@@ -162,10 +237,12 @@ impl Default for RobotConfig {
 impl Config {
     /// Reads a TOML file; unknown keys are errors (a typo must not silently fall back to a default).
     pub fn load(path: &Path) -> Result<Self> {
-        let path = resolve(path)?;
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read config {}", path.display()))?;
-        Self::from_toml(&text).with_context(|| format!("invalid config {}", path.display()))
+        let load = || {
+            let path = resolve(path)?;
+            let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read config {}", path.display()))?;
+            Self::from_toml(&text).with_context(|| format!("invalid config {}", path.display()))
+        };
+        load().map_err(InputError::wrap)
     }
 
     pub fn from_toml(text: &str) -> Result<Self> {
@@ -182,6 +259,19 @@ impl Config {
         }
         if self.task.max_len(s.dt) == 0 {
             bail!("task.episode_length_s must be at least one control step (sim.dt = {})", s.dt);
+        }
+        let p = &self.ppo;
+        if p.num_envs == 0 || p.max_iterations == 0 || p.steps_per_env == 0 || p.epochs == 0 || p.mini_batches == 0 || p.save_interval == 0 {
+            bail!("ppo.num_envs, max_iterations, steps_per_env, epochs, mini_batches and save_interval must be at least 1");
+        }
+        if (p.num_envs * p.steps_per_env) % p.mini_batches != 0 {
+            bail!("ppo.num_envs * ppo.steps_per_env ({}) must divide into ppo.mini_batches ({})", p.num_envs * p.steps_per_env, p.mini_batches);
+        }
+        if p.schedule != "adaptive" && p.schedule != "fixed" {
+            bail!("ppo.schedule must be \"adaptive\" or \"fixed\", not {:?}", p.schedule);
+        }
+        if p.experiment.is_empty() || p.experiment.contains(['/', '\\']) {
+            bail!("ppo.experiment must be a plain folder name, not {:?}", p.experiment);
         }
         let c = &self.control;
         if [c.kv.len(), c.force_limit.len(), c.default_qpos.len()].iter().any(|&l| l != c.kp.len()) {

@@ -58,7 +58,7 @@ fn bad_trace_input_names_the_field_and_writes_nothing() {
     let (inp, out) = (tmp("bad.json"), tmp("bad-out.json"));
     std::fs::write(&inp, r#"{"envs": [{"qpos": [0, 0, 0]}]}"#).unwrap();
     let o = bin().args(["trace", "-i"]).arg(&inp).arg("-o").arg(&out).output().unwrap();
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     let errs = our_errors(&o);
     assert_eq!(errs.len(), 1, "{}", stderr(&o));
     assert!(errs[0].contains("envs[0].qpos") && errs[0].contains("expected 9"), "{}", errs[0]);
@@ -70,7 +70,7 @@ fn missing_urdf_is_one_clear_line() {
     let cfg = tmp("missing-urdf.toml");
     std::fs::write(&cfg, "[robot]\nurdf = \"/nonexistent/panda.urdf\"\n").unwrap();
     let o = bin().args(["trace", "-i", "examples/trace_input.json", "-o"]).arg(tmp("x.json")).arg("--config").arg(&cfg).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     let errs = our_errors(&o);
     assert_eq!(errs.len(), 1, "{}", stderr(&o));
     assert!(errs[0].contains("/nonexistent/panda.urdf"), "{}", errs[0]);

@@ -3,7 +3,9 @@
 pub mod bench;
 mod info;
 mod trace;
+mod train;
 
+pub use crate::config::InputError;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,21 +29,27 @@ pub enum Command {
     Trace(trace::Args),
     /// Measure throughput (env-steps per second) on the GPU and of the CPU twin.
     Bench(bench::Args),
+    /// Train a policy: --stage rl, the PPO teacher on privileged state.
+    Train(train::Args),
 }
 
-/// Runs a command; errors print as one line. Exit codes: 0 ok, 1 failure, 2 no usable GPU adapter.
+
+
+/// Runs a command; errors print as one line. Exit codes: 0 ok, 1 failure, 2 bad input (config,
+/// arguments, input files) or no usable GPU adapter.
 pub fn run(cli: Cli) -> ExitCode {
     let result = crate::config::Config::load(&cli.config).and_then(|cfg| match &cli.command {
         Command::Info => info::run(),
         Command::Trace(args) => trace::run(&cfg, args),
         Command::Bench(args) => bench::run(&cfg, args),
+        Command::Train(args) => train::run(&cfg, args),
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            let no_adapter = e.chain().any(|c| c.is::<crate::gpu::NoAdapter>());
-            ExitCode::from(if no_adapter { 2 } else { 1 })
+            let usage = e.chain().any(|c| c.is::<crate::gpu::NoAdapter>() || c.is::<InputError>());
+            ExitCode::from(if usage { 2 } else { 1 })
         }
     }
 }

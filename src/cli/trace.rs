@@ -48,10 +48,10 @@ pub struct EnvIn {
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
-    let text = std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {}", args.input.display()))?;
+    let text = std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {}", args.input.display())).map_err(crate::config::InputError::wrap)?;
     let sim = Sim::new(cfg)?;
     let (nq, nv) = (sim.model.nq, sim.model.nv);
-    let envs = parse(&text, nq, nv).with_context(|| format!("invalid trace input {}", args.input.display()))?;
+    let envs = parse(&text, nq, nv).with_context(|| format!("invalid trace input {}", args.input.display())).map_err(crate::config::InputError::wrap)?;
     let out = trace(&sim, &envs)?;
     let tmp = args.output.with_extension("json.partial");
     std::fs::write(&tmp, serde_json::to_string(&out)?).with_context(|| format!("cannot write {}", tmp.display()))?;

@@ -92,9 +92,12 @@ pub struct Model {
 impl Model {
     /// Loads the URDF named by the config and flattens it with the config's joint and PD numbers.
     pub fn load(cfg: &Config) -> Result<Self> {
-        let path = crate::config::resolve(&cfg.robot.urdf).context("cannot load the robot")?;
-        let desc = urdf::load(&path)?;
-        Self::from_desc(desc, cfg).with_context(|| format!("robot {}", path.display()))
+        let load = || {
+            let path = crate::config::resolve(&cfg.robot.urdf).context("cannot load the robot")?;
+            let desc = urdf::load(&path)?;
+            Self::from_desc(desc, cfg).with_context(|| format!("robot {}", path.display()))
+        };
+        load().map_err(crate::config::InputError::wrap)
     }
 
     pub fn from_desc(desc: RobotDesc, config: &Config) -> Result<Self> {

@@ -24,6 +24,8 @@ pub struct Step {
     pub time_out: Tensor<1>,
     /// Episodes that ended this step: length (steps) where done, else 0.
     pub episode_length: Tensor<1>,
+    /// Their total reward where done, else 0.
+    pub episode_return: Tensor<1>,
     /// Per reward term, the ended episode's sum divided by the episode duration (s), where done.
     pub episode_sums: Vec<(&'static str, Tensor<1>)>,
 }

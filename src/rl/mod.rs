@@ -1,3 +1,9 @@
-//! Learning: what the learners need of an environment (env.rs); PPO and BC build on it.
+//! Learning: what the learners need of an environment (env.rs), the teacher's networks and PPO, the
+//! training loop with its logs and checkpoints.
 
+pub mod checkpoint;
 pub mod env;
+pub mod nets;
+pub mod ppo;
+pub mod runner;
+pub mod tensorboard;

@@ -170,6 +170,7 @@ impl VecEnv for GraspEnv {
             done: self.flat(&self.done),
             time_out: self.flat(&self.time_out),
             episode_length: self.flat(&self.final_len),
+            episode_return: self.flat(&self.final_sum),
             episode_sums: vec![("rew_keypoints", self.flat(&self.final_sum) / self.episode_length_s)],
         })
     }

@@ -1,0 +1,110 @@
+//! Checkpoints: one file holds the networks, the optimizer state, the iteration, the learning rate and
+//! the architecture it was made for; written to a temporary file and renamed, so a crash never leaves
+//! a half-written checkpoint under the final name.
+//!
+//! Layout: b"GRASPCK1", then three length-prefixed (u64 little-endian) blocks: a JSON header, the
+//! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes).
+
+use super::ppo::Ppo;
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::Bytes;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8; 8] = b"GRASPCK1";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub iteration: usize,
+    pub learning_rate: f64,
+    pub std: Vec<f32>,
+    pub num_obs: usize,
+    pub num_actions: usize,
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+}
+
+/// The architecture part of a header, for comparing a checkpoint with a config.
+fn arch(h: &Header) -> (usize, usize, &[usize], &[usize]) {
+    (h.num_obs, h.num_actions, &h.actor_hidden, &h.critic_hidden)
+}
+
+pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_actions: usize) -> Result<()> {
+    let header = Header {
+        iteration,
+        learning_rate: ppo.lr,
+        std: ppo.model.std.val().into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        num_obs,
+        num_actions,
+        actor_hidden: ppo.cfg.actor_hidden.clone(),
+        critic_hidden: ppo.cfg.critic_hidden.clone(),
+    };
+    let model = ppo.model.clone().into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"))?;
+    let optim = ppo.opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
+    let mut out = MAGIC.to_vec();
+    for block in [serde_json::to_vec(&header)?.as_slice(), &model[..], &optim[..]] {
+        out.extend((block.len() as u64).to_le_bytes());
+        out.extend(block);
+    }
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, &out).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// Reads a checkpoint into `ppo` (whose config gives the expected architecture); returns its header.
+pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> Result<Header> {
+    let file = path.display();
+    let data = std::fs::read(path).with_context(|| format!("cannot read checkpoint {file}"))?;
+    if data.len() < 8 || &data[..8] != MAGIC {
+        bail!("{file} is not a grasp-gpu checkpoint");
+    }
+    let mut at = 8;
+    let mut blocks = Vec::new();
+    for _ in 0..3 {
+        let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
+        blocks.push(data.get(at + 8..at + 8 + len).with_context(|| format!("{file} is truncated"))?.to_vec());
+        at += 8 + len;
+    }
+    let header: Header = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header"))?;
+    let want = Header {
+        num_obs,
+        num_actions,
+        actor_hidden: ppo.cfg.actor_hidden.clone(),
+        critic_hidden: ppo.cfg.critic_hidden.clone(),
+        ..header.clone()
+    };
+    if arch(&header) != arch(&want) {
+        bail!(
+            "{file} holds networks for {} observations -> {} actions with actor {:?} and critic {:?}; this configuration asks for {} -> {} with actor {:?} and critic {:?}",
+            header.num_obs, header.num_actions, header.actor_hidden, header.critic_hidden, num_obs, num_actions, want.actor_hidden, want.critic_hidden
+        );
+    }
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(std::mem::take(&mut blocks[1]))).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;
+    ppo.model = ppo.model.clone().try_load_record(record).map_err(|e| anyhow::anyhow!("{file}: networks do not fit: {e:?}"))?;
+    let opt = std::mem::replace(&mut ppo.opt, super::ppo::adam().init());
+    ppo.opt = opt.from_bytes(Bytes::from_bytes_vec(std::mem::take(&mut blocks[2]))).map_err(|e| anyhow::anyhow!("{file}: bad optimizer record: {e:?}"))?;
+    ppo.lr = header.learning_rate;
+    Ok(header)
+}
+
+/// model_<iter>.ckpt files in `dir`, newest (highest iteration) last.
+pub fn list(dir: &Path) -> Vec<(usize, PathBuf)> {
+    let mut v: Vec<(usize, PathBuf)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| {
+            let p = e.ok()?.path();
+            let it = p.file_name()?.to_str()?.strip_prefix("model_")?.strip_suffix(".ckpt")?.parse().ok()?;
+            Some((it, p))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+pub fn path(dir: &Path, iteration: usize) -> PathBuf {
+    dir.join(format!("model_{iteration}.ckpt"))
+}

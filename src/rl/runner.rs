@@ -1,0 +1,179 @@
+//! The on-policy training loop (rsl_rl's OnPolicyRunner): collect `steps_per_env` steps from every
+//! environment, update PPO, log, checkpoint. The networks may live on another device than the
+//! environments (Burn's CPU backend when the GPU is a software one): then observations come in and
+//! actions go out once per step, the only copies.
+
+use super::checkpoint;
+use super::env::VecEnv;
+use super::ppo::{Ppo, Rollout, UpdateStats};
+use super::tensorboard::EventWriter;
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+pub struct Runner<E: VecEnv> {
+    pub env: E,
+    pub ppo: Ppo,
+    pub log_dir: PathBuf,
+    /// Iterations done so far (the next one logged is `iteration + 1`... as rsl_rl counts from 0).
+    pub iteration: usize,
+    writer: EventWriter,
+    env_device: Device,
+    num_obs: usize,
+    total_steps: u64,
+    total_time: f64,
+    /// Set by Ctrl-C: the loop saves a checkpoint and returns after the current iteration.
+    pub stop: Arc<AtomicBool>,
+}
+
+/// Episode statistics of one iteration, summed on the environment's device.
+struct Episodes {
+    count: Tensor<1>,
+    length: Tensor<1>,
+    ret: Tensor<1>,
+    terms: Vec<(&'static str, Tensor<1>)>,
+}
+
+/// A copy the environment's next step cannot overwrite (its tensors view its own buffers).
+fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
+    t.to_device(device).mul_scalar(1.0)
+}
+
+impl<E: VecEnv> Runner<E> {
+    pub fn new(env: E, ppo: Ppo, log_dir: PathBuf, env_device: Device) -> Result<Self> {
+        let num_obs = env.obs_groups().iter().find(|(g, _)| *g == "policy").map(|(_, n)| *n).context("the environment has no \"policy\" observations")?;
+        std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
+        let writer = EventWriter::create(&log_dir)?;
+        Ok(Self { env, ppo, log_dir, iteration: 0, writer, env_device, num_obs, total_steps: 0, total_time: 0.0, stop: Arc::new(AtomicBool::new(false)) })
+    }
+
+    /// Loads the newest checkpoint in the log folder; returns its path.
+    pub fn resume(&mut self) -> Result<Option<PathBuf>> {
+        let Some((_, path)) = checkpoint::list(&self.log_dir).pop() else { return Ok(None) };
+        let h = checkpoint::load(&path, &mut self.ppo, self.num_obs, self.env.num_actions())?;
+        self.iteration = h.iteration;
+        Ok(Some(path))
+    }
+
+    pub fn save(&self) -> Result<PathBuf> {
+        let path = checkpoint::path(&self.log_dir, self.iteration);
+        checkpoint::save(&path, &self.ppo, self.iteration, self.num_obs, self.env.num_actions())?;
+        Ok(path)
+    }
+
+    /// Trains until `until` iterations are done (or Ctrl-C); `log` receives one summary per iteration.
+    pub fn learn(&mut self, until: usize, mut log: impl FnMut(&str)) -> Result<()> {
+        let nn = self.ppo.device.clone();
+        let obs = self.env.reset(true)?;
+        let mut obs = keep(obs.get("policy").context("no policy observations")?.clone(), &nn);
+        let start = self.iteration;
+        while self.iteration < until {
+            let t0 = Instant::now();
+            let policy = self.ppo.model.valid();
+            let mut r = Rollout::default();
+            let zero = || Tensor::<1>::zeros([1], &self.env_device);
+            let mut ep = Episodes { count: zero(), length: zero(), ret: zero(), terms: Vec::new() };
+            for _ in 0..self.ppo.cfg.steps_per_env {
+                let act = self.ppo.act(&policy, obs.clone());
+                let step = self.env.step(act.actions.clone().to_device(&self.env_device))?;
+                let time_out = keep(step.time_out, &nn);
+                r.rewards.push(keep(step.reward, &nn) + act.value.clone() * time_out * self.ppo.cfg.gamma);
+                r.dones.push(keep(step.done.clone(), &nn));
+                ep.count = ep.count + step.done.sum();
+                ep.length = ep.length + step.episode_length.sum();
+                ep.ret = ep.ret + step.episode_return.sum();
+                for (name, t) in step.episode_sums {
+                    match ep.terms.iter_mut().find(|(n, _)| *n == name) {
+                        Some((_, acc)) => *acc = acc.clone() + t.sum(),
+                        None => ep.terms.push((name, t.sum())),
+                    }
+                }
+                r.obs.push(obs);
+                r.actions.push(act.actions);
+                r.log_probs.push(act.log_prob);
+                r.values.push(act.value);
+                r.means.push(act.mean);
+                obs = keep(step.obs.get("policy").context("no policy observations")?.clone(), &nn);
+            }
+            let last_values = policy.value(obs.clone());
+            let collection = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let stats = self.ppo.update(&r, last_values);
+            let learning = t1.elapsed().as_secs_f64();
+            self.iteration += 1;
+            let steps = (self.ppo.cfg.steps_per_env * self.env.num_envs()) as u64;
+            self.total_steps += steps;
+            self.total_time += collection + learning;
+            let line = self.log_iteration(&stats, ep, steps, collection, learning, start, until)?;
+            log(&line);
+            let stopping = self.stop.load(Ordering::SeqCst);
+            if self.iteration % self.ppo.cfg.save_interval == 0 || self.iteration == until || stopping {
+                let p = self.save()?;
+                log(&format!("saved {}", p.display()));
+            }
+            if stopping {
+                log("interrupted: checkpoint saved, stopping");
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn log_iteration(&mut self, s: &UpdateStats, ep: Episodes, steps: u64, collection: f64, learning: f64, start: usize, until: usize) -> Result<String> {
+        let it = self.iteration as i64;
+        let read = |t: Tensor<1>| t.into_scalar::<f32>();
+        let count = read(ep.count);
+        let std: Vec<f32> = self.ppo.model.std.val().into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let mean_std = std.iter().sum::<f32>() / std.len() as f32;
+        let fps = steps as f64 / (collection + learning);
+        let w = &mut self.writer;
+        w.scalar("Loss/value_function", it, s.value_loss)?;
+        w.scalar("Loss/surrogate", it, s.surrogate_loss)?;
+        w.scalar("Loss/entropy", it, s.entropy)?;
+        w.scalar("Loss/learning_rate", it, self.ppo.lr as f32)?;
+        w.scalar("Loss/kl", it, s.kl)?;
+        w.scalar("Policy/mean_noise_std", it, mean_std)?;
+        w.scalar("Perf/total_fps", it, fps as f32)?;
+        w.scalar("Perf/collection_time", it, collection as f32)?;
+        w.scalar("Perf/learning_time", it, learning as f32)?;
+        let mut episode = String::new();
+        if count > 0.0 {
+            let (len, ret) = (read(ep.length) / count, read(ep.ret) / count);
+            w.scalar("Train/mean_reward", it, ret)?;
+            w.scalar("Train/mean_episode_length", it, len)?;
+            episode = format!(" | reward {ret:.3} | ep len {len:.0}");
+            for (name, t) in ep.terms {
+                let v = read(t) / count;
+                w.scalar(&format!("Episode/{name}"), it, v)?;
+                episode += &format!(" | {name} {v:.3}");
+            }
+        }
+        w.flush()?;
+        let done = self.iteration - start;
+        let eta = self.total_time / done as f64 * (until - self.iteration) as f64;
+        let bar_w = 20;
+        let filled = self.iteration * bar_w / until.max(1);
+        Ok(format!(
+            "[{}{}] {}/{} | {:.0} steps/s | collect {:.2}s learn {:.2}s{} | value {:.4} surrogate {:.4} | std {:.3} | lr {:.1e} | elapsed {:.0}s ETA {:.0}s",
+            "#".repeat(filled),
+            ".".repeat(bar_w - filled),
+            self.iteration,
+            until,
+            fps,
+            collection,
+            learning,
+            episode,
+            s.value_loss,
+            s.surrogate_loss,
+            mean_std,
+            self.ppo.lr,
+            self.total_time,
+            eta
+        ))
+    }
+}

@@ -1,0 +1,144 @@
+//! TensorBoard event files, written directly in their documented format: TFRecord framing (length,
+//! masked CRC-32C of the length, payload, masked CRC-32C of the payload) around protobuf `Event`
+//! messages. Only scalars (`Summary.Value.simple_value`) are needed, so the encoder is a few lines and
+//! the project carries no protobuf dependency.
+
+use anyhow::{Context, Result};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+pub struct EventWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl EventWriter {
+    /// A new event file in `dir` (TensorBoard's naming: events.out.tfevents.<seconds>.<host>).
+    pub fn create(dir: &Path) -> Result<Self> {
+        let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+        let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_else(|_| "localhost".into());
+        let path = dir.join(format!("events.out.tfevents.{secs}.{host}"));
+        let out = BufWriter::new(File::create(&path).with_context(|| format!("cannot create {}", path.display()))?);
+        let mut w = Self { path, out };
+        let mut ev = Vec::new();
+        double_field(&mut ev, 1, wall_time());
+        bytes_field(&mut ev, 3, b"brain.Event:2");
+        w.record(&ev)?;
+        Ok(w)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// One scalar at `step`.
+    pub fn scalar(&mut self, tag: &str, step: i64, value: f32) -> Result<()> {
+        let mut val = Vec::new();
+        bytes_field(&mut val, 1, tag.as_bytes());
+        key(&mut val, 2, 5);
+        val.extend(value.to_le_bytes());
+        let mut summary = Vec::new();
+        bytes_field(&mut summary, 1, &val);
+        let mut ev = Vec::new();
+        double_field(&mut ev, 1, wall_time());
+        key(&mut ev, 2, 0);
+        varint(&mut ev, step as u64);
+        bytes_field(&mut ev, 5, &summary);
+        self.record(&ev)
+    }
+
+    /// Makes everything written so far durable (TensorBoard may read the file while training runs).
+    pub fn flush(&mut self) -> Result<()> {
+        self.out.flush()?;
+        Ok(())
+    }
+
+    fn record(&mut self, data: &[u8]) -> Result<()> {
+        let len = (data.len() as u64).to_le_bytes();
+        self.out.write_all(&len)?;
+        self.out.write_all(&masked_crc(&len).to_le_bytes())?;
+        self.out.write_all(data)?;
+        self.out.write_all(&masked_crc(data).to_le_bytes())?;
+        Ok(())
+    }
+}
+
+fn wall_time() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+fn key(out: &mut Vec<u8>, field: u32, wire: u32) {
+    varint(out, ((field << 3) | wire) as u64);
+}
+
+fn varint(out: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        out.push((v as u8) | 0x80);
+        v >>= 7;
+    }
+    out.push(v as u8);
+}
+
+fn double_field(out: &mut Vec<u8>, field: u32, v: f64) {
+    key(out, field, 1);
+    out.extend(v.to_le_bytes());
+}
+
+fn bytes_field(out: &mut Vec<u8>, field: u32, b: &[u8]) {
+    key(out, field, 2);
+    varint(out, b.len() as u64);
+    out.extend(b);
+}
+
+/// CRC-32C (Castagnoli), bitwise: the records are small and few.
+pub fn crc32c(data: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in data {
+        crc ^= b as u32;
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 { (crc >> 1) ^ 0x82F6_3B78 } else { crc >> 1 };
+        }
+    }
+    !crc
+}
+
+fn masked_crc(data: &[u8]) -> u32 {
+    let c = crc32c(data);
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc32c_matches_the_standard_check_value() {
+        assert_eq!(crc32c(b"123456789"), 0xE306_9283);
+    }
+
+    #[test]
+    fn records_are_framed_and_checksummed() {
+        let dir = std::env::temp_dir().join(format!("grasp-gpu-tb-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = EventWriter::create(&dir).unwrap();
+        w.scalar("Train/mean_reward", 7, 0.5).unwrap();
+        w.flush().unwrap();
+        let bytes = std::fs::read(w.path()).unwrap();
+        let mut at = 0;
+        let mut payloads = Vec::new();
+        while at < bytes.len() {
+            let len = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()) as usize;
+            assert_eq!(u32::from_le_bytes(bytes[at + 8..at + 12].try_into().unwrap()), masked_crc(&bytes[at..at + 8]));
+            let data = &bytes[at + 12..at + 12 + len];
+            assert_eq!(u32::from_le_bytes(bytes[at + 12 + len..at + 16 + len].try_into().unwrap()), masked_crc(data));
+            payloads.push(data.to_vec());
+            at += 16 + len;
+        }
+        assert_eq!(payloads.len(), 2);
+        assert!(payloads[0].windows(13).any(|w| w == b"brain.Event:2"));
+        let p = &payloads[1];
+        assert!(p.windows(17).any(|w| w == b"Train/mean_reward"));
+        assert!(p.windows(4).any(|w| w == 0.5f32.to_le_bytes()));
+    }
+}
