@@ -117,3 +117,94 @@ fn bench_json_has_the_contract_fields() {
     }
     assert_eq!(bench_json("env", &[])["bench"], "env");
 }
+
+/// A small training config for CLI runs: 64 environments, tiny networks, 4 steps per iteration.
+fn small_train_config(name: &str, hidden: &str) -> PathBuf {
+    let cfg = tmp(&format!("{name}.toml"));
+    std::fs::write(&cfg, format!("[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = {hidden}\ncritic_hidden = {hidden}\n")).unwrap();
+    cfg
+}
+
+fn train(cfg: &PathBuf, logs: &PathBuf, extra: &[&str]) -> Output {
+    bin().args(["train", "--stage", "rl", "--config"]).arg(cfg).arg("--logs").arg(logs).args(extra).output().unwrap()
+}
+
+#[test]
+fn train_resume_continues_from_the_saved_iteration_and_learning_rate() {
+    let (cfg, logs) = (small_train_config("resume", "[16]"), tmp("logs-resume"));
+    let _ = std::fs::remove_dir_all(&logs);
+    let o = train(&cfg, &logs, &["--max-iterations", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dir = logs.join("grasp_rl");
+    assert!(dir.join("model_2.ckpt").exists() && dir.join("config.toml").exists());
+    assert!(std::fs::read_dir(&dir).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().starts_with("events.out.tfevents.")));
+    // the learning rate as saved, read back from the checkpoint's JSON header
+    let bytes = std::fs::read(dir.join("model_2.ckpt")).unwrap();
+    let len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[16..16 + len]).unwrap();
+    let lr = header["learning_rate"].as_f64().unwrap();
+
+    let o = train(&cfg, &logs, &["--max-iterations", "3", "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("model_2.ckpt (iteration 2") && err.contains(&format!("learning rate {lr:.2e}")), "{err}");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("] 3/3 ") && !out.contains("] 1/3 "), "continues at iteration 3: {out}");
+    assert!(dir.join("model_3.ckpt").exists());
+}
+
+#[test]
+fn train_rejects_bad_input_with_exit_2_and_overwrites_nothing() {
+    let logs = tmp("logs-bad");
+    let _ = std::fs::remove_dir_all(&logs);
+    let unknown = tmp("unknown-key.toml");
+    std::fs::write(&unknown, "[ppo]\nnum_env = 64\n").unwrap();
+    let o = train(&unknown, &logs, &[]);
+    assert_eq!(o.status.code(), Some(2), "unknown key: {}", stderr(&o));
+    assert!(stderr(&o).contains("num_env"));
+    let o = train(&small_train_config("zero", "[16]"), &logs, &["-B", "0"]);
+    assert_eq!(o.status.code(), Some(2), "0 envs: {}", stderr(&o));
+    let o = train(&PathBuf::from("/nonexistent/grasp.toml"), &logs, &[]);
+    assert_eq!(o.status.code(), Some(2), "unreadable config: {}", stderr(&o));
+    assert!(!logs.exists(), "nothing written for bad input");
+
+    // a log folder holding another architecture's checkpoint
+    let o = train(&small_train_config("arch-a", "[16]"), &logs, &["--max-iterations", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ckpt = logs.join("grasp_rl/model_1.ckpt");
+    let before = std::fs::read(&ckpt).unwrap();
+    let o = train(&small_train_config("arch-b", "[32, 32]"), &logs, &["--max-iterations", "2", "--resume"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("actor [16]") && stderr(&o).contains("[32, 32]"), "{}", stderr(&o));
+    let o = train(&small_train_config("arch-b2", "[32, 32]"), &logs, &["--max-iterations", "2"]);
+    assert_eq!(o.status.code(), Some(2), "a folder with checkpoints needs --resume: {}", stderr(&o));
+    assert_eq!(std::fs::read(&ckpt).unwrap(), before, "the checkpoint is untouched");
+    assert!(!logs.join("grasp_rl/model_2.ckpt").exists());
+}
+
+#[test]
+fn ctrl_c_during_training_saves_a_checkpoint() {
+    let (cfg, logs) = (small_train_config("sigint", "[16]"), tmp("logs-sigint"));
+    let _ = std::fs::remove_dir_all(&logs);
+    let mut child = bin()
+        .args(["train", "--stage", "rl", "--max-iterations", "100000", "--config"])
+        .arg(&cfg)
+        .arg("--logs")
+        .arg(&logs)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // wait for the first iteration's summary, then interrupt
+    use std::io::BufRead;
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    assert!(first.contains("/100000"), "{first}");
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    assert!(child.wait().unwrap().success());
+    assert!(rest.iter().any(|l| l.contains("interrupted")), "{rest:?}");
+    let saved = std::fs::read_dir(logs.join("grasp_rl")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with("model_")).count();
+    assert_eq!(saved, 1, "one checkpoint, at the interrupted iteration");
+}

@@ -141,3 +141,18 @@ fn checkpoints_round_trip_and_refuse_another_architecture() {
     let err = format!("{:#}", checkpoint::load(&path, &mut c, 2, 2).unwrap_err());
     assert!(err.contains("actor [32, 32]") && err.contains("[16]"), "{err}");
 }
+
+#[test]
+fn ppo_also_trains_with_the_networks_on_the_gpu_device() {
+    // The other --nn-device path: networks on the simulator's own wgpu device (here lavapipe).
+    let dev = grasp_gpu::gpu::Gpu::get().unwrap().device.clone();
+    let c = PpoConfig { num_envs: 16, steps_per_env: 4, mini_batches: 2, epochs: 2, actor_hidden: vec![8], critic_hidden: vec![8], save_interval: 1000, ..cfg() };
+    let ppo = Ppo::new(&c, 2, 2, &dev, 5);
+    let mut runner = Runner::new(Fast::new(16), ppo, tmp("gpu"), Device::flex()).unwrap();
+    let mut lines = Vec::new();
+    runner.learn(2, |l| lines.push(l.to_string())).unwrap();
+    assert!(lines.iter().any(|l| l.contains("2/2")), "{lines:?}");
+    let std = runner.ppo.model.std.val();
+    assert_eq!(std.device(), dev, "the networks stayed on the GPU device");
+    assert!(std.into_data().try_to_vec::<f32>().unwrap().iter().all(|s| s.is_finite()));
+}

@@ -72,24 +72,22 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
     let mut env = GraspEnv::new(cfg, args.envs)?;
     env.reset(true)?;
     let (n, device) = (args.envs, env.sim.gpu.device.clone());
+    let random_actions = || Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
     let seconds = timed(env.sim.gpu, args.warmup, args.steps, || {
-        let actions = Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
-        env.step(actions).expect("actions have the env's shape");
+        env.step(random_actions()).expect("actions have the env's shape");
     })?;
     let rate = (n * args.steps) as f64 / seconds;
 
-    // Where the time goes: each stage of the step alone, milliseconds per call.
+    // Where the time goes: each part of the step alone, milliseconds per call.
     let (sim, state) = (&env.sim, &env.state);
-    let action = sim.gpu.handle(Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device));
+    let action = sim.gpu.handle(random_actions());
     let k = args.steps.max(1);
     let ms = |f: &mut dyn FnMut()| timed(sim.gpu, 1, k, f).map(|s| s * 1e3 / k as f64);
     let stages = [
-        ("actions", ms(&mut || drop(sim.gpu.handle(Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device))))?),
+        ("actions", ms(&mut || drop(sim.gpu.handle(random_actions())))?),
         ("ik", ms(&mut || sim.ik_step(state, &action))?),
         ("dynamics", ms(&mut || sim.dynamics(state))?),
         ("task", ms(&mut || env.task(crate::task::gpu::MODE_STEP))?),
-        ("kinematics", ms(&mut || sim.kinematics(state))?),
-        ("jacobian", ms(&mut || sim.hand_jacobian(state))?),
     ];
     let adapter = &sim.gpu.adapter;
     if args.json {
