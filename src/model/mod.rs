@@ -183,9 +183,4 @@ impl Model {
     pub fn n_body(&self) -> usize {
         self.bodies.len()
     }
-
-    /// Index of a body by name.
-    pub fn body(&self, name: &str) -> Option<usize> {
-        self.desc.body(name)
-    }
 }

@@ -39,7 +39,7 @@ pub struct State {
     /// Launch sizes: for kinematics, and for the hand Jacobian (`body` = hand).
     pub(crate) dims: Handle,
     pub(super) dims_hand: Handle,
-    shape: (usize, usize, usize),
+    n_body: usize,
 }
 
 /// A host copy of the kinematic outputs, laid out as the buffers are.
@@ -73,7 +73,7 @@ impl State {
             box_pose: gpu.upload(&[0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0].repeat(n_env)),
             dims: gpu.upload(&[dims]),
             dims_hand: gpu.upload(&[Dims { body: model.hand as u32, ..dims }]),
-            shape: (nb, nq, nv),
+            n_body: nb,
         }
     }
 
@@ -92,19 +92,9 @@ impl State {
         gpu.write(&self.ctrl, ctrl);
     }
 
-    /// qpos as a Burn tensor (n_env, nq), sharing the buffer.
-    pub fn qpos_tensor(&self, gpu: &Gpu) -> Tensor<2> {
-        gpu.tensor(&self.qpos, [self.n_env, self.shape.1])
-    }
-
     /// xpos as a Burn tensor (n_env, n_body, 3), sharing the buffer.
     pub fn xpos_tensor(&self, gpu: &Gpu) -> Tensor<3> {
-        gpu.tensor(&self.xpos, [self.n_env, self.shape.0, 3])
-    }
-
-    /// The hand Jacobian as a Burn tensor (n_env, 6, nv), sharing the buffer.
-    pub fn hand_jac_tensor(&self, gpu: &Gpu) -> Tensor<3> {
-        gpu.tensor(&self.hand_jac, [self.n_env, 6, self.shape.2])
+        gpu.tensor(&self.xpos, [self.n_env, self.n_body, 3])
     }
 
     pub fn read(&self, gpu: &Gpu) -> Result<Frame> {
