@@ -252,7 +252,7 @@ impl Config {
     }
 
     /// Values no simulation can run with.
-    fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<()> {
         let s = &self.sim;
         if !(s.dt > 0.0 && s.dt.is_finite()) || s.substeps == 0 {
             bail!("sim.dt must be > 0 and sim.substeps >= 1 (got {} and {})", s.dt, s.substeps);

@@ -70,7 +70,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     if let Some(e) = &args.exp_name {
         cfg.ppo.experiment = e.clone();
     }
-    let cfg = Config::from_toml(&cfg.to_toml()).map_err(InputError::wrap)?; // the same checks as a file
+    cfg.check().map_err(InputError::wrap)?; // the overrides face the same checks as a file
     let dir = args.logs.join(format!("{}_rl", cfg.ppo.experiment));
     let existing = checkpoint::list(&dir);
     if !existing.is_empty() && !args.resume {

@@ -26,11 +26,6 @@ pub struct Header {
     pub critic_hidden: Vec<usize>,
 }
 
-/// The architecture part of a header, for comparing a checkpoint with a config.
-fn arch(h: &Header) -> (usize, usize, &[usize], &[usize]) {
-    (h.num_obs, h.num_actions, &h.actor_hidden, &h.critic_hidden)
-}
-
 pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_actions: usize) -> Result<()> {
     let header = Header {
         iteration,
@@ -69,17 +64,11 @@ pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> R
         at += 8 + len;
     }
     let header: Header = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header"))?;
-    let want = Header {
-        num_obs,
-        num_actions,
-        actor_hidden: ppo.cfg.actor_hidden.clone(),
-        critic_hidden: ppo.cfg.critic_hidden.clone(),
-        ..header.clone()
-    };
-    if arch(&header) != arch(&want) {
+    let (actor, critic) = (&ppo.cfg.actor_hidden, &ppo.cfg.critic_hidden);
+    if (header.num_obs, header.num_actions, &header.actor_hidden, &header.critic_hidden) != (num_obs, num_actions, actor, critic) {
         bail!(
             "{file} holds networks for {} observations -> {} actions with actor {:?} and critic {:?}; this configuration asks for {} -> {} with actor {:?} and critic {:?}",
-            header.num_obs, header.num_actions, header.actor_hidden, header.critic_hidden, num_obs, num_actions, want.actor_hidden, want.critic_hidden
+            header.num_obs, header.num_actions, header.actor_hidden, header.critic_hidden, num_obs, num_actions, actor, critic
         );
     }
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(std::mem::take(&mut blocks[1]))).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;

@@ -38,9 +38,10 @@ struct Episodes {
     terms: Vec<(&'static str, Tensor<1>)>,
 }
 
-/// A copy the environment's next step cannot overwrite (its tensors view its own buffers).
+/// A copy the environment's next step cannot overwrite (its tensors view its own buffers): moving
+/// to another device copies already; on the same device an op makes the copy.
 fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
-    t.to_device(device).mul_scalar(1.0)
+    if t.device() == *device { t.mul_scalar(1.0) } else { t.to_device(device) }
 }
 
 impl<E: VecEnv> Runner<E> {
