@@ -35,6 +35,97 @@ pub struct Config {
     pub ik: IkConfig,
     pub task: TaskConfig,
     pub ppo: PpoConfig,
+    pub render: RenderConfig,
+}
+
+/// A pinhole camera: up = +z unless set; the image is width x height pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Position and the point it looks at (m, world frame).
+    pub pos: [f32; 3],
+    pub look_at: [f32; 3],
+    #[serde(default = "up_z")]
+    pub up: [f32; 3],
+    /// Vertical field of view (degrees, in (0, 180)).
+    pub fovy_deg: f32,
+    pub width: u32,
+    pub height: u32,
+}
+
+fn up_z() -> [f32; 3] {
+    [0.0, 0.0, 1.0]
+}
+
+/// The rasterizer (SPEC "Observations", "Eval"): the student's cameras, the scene camera for videos,
+/// and how the scene is lit and coloured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderConfig {
+    /// The student's cameras, left then right: images (n, 3 * cameras, height, width).
+    pub cameras: Vec<CameraConfig>,
+    /// The scene camera (viewer, videos) over several environments laid out on a grid.
+    pub scene_camera: CameraConfig,
+    /// Grid spacing of the environments in the scene camera's view (m).
+    pub env_spacing: f32,
+    /// Direction towards the directional light (world frame, normalised on use).
+    pub light_dir: [f32; 3],
+    /// Ambient share of the light: colour = albedo * (ambient + (1 - ambient) * max(0, n . light)).
+    pub ambient: f32,
+    /// The ground's two checker colours (RGB in [0, 1]) and the checker square (m).
+    pub ground_rgb: [[f32; 3]; 2],
+    pub checker_size: f32,
+    /// Where no surface is (sky), and the distance beyond which the ground is not drawn (m).
+    pub background_rgb: [f32; 3],
+    pub far: f32,
+    /// Colour of the task's box.
+    pub box_rgb: [f32; 3],
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        let cam = |pos, look_at, fovy_deg, width, height| CameraConfig { pos, look_at, up: up_z(), fovy_deg, width, height };
+        Self {
+            cameras: vec![cam([1.25, 0.3, 0.3], [0.0; 3], 60.0, 64, 64), cam([1.25, -0.3, 0.3], [0.0; 3], 60.0, 64, 64)],
+            scene_camera: cam([2.5, -1.0, 2.5], [0.5, -0.3, 0.1], 55.0, 640, 480),
+            env_spacing: 1.0,
+            light_dir: [0.4, -0.3, 1.0],
+            ambient: 0.35,
+            ground_rgb: [[0.13, 0.17, 0.22], [0.2, 0.25, 0.31]],
+            checker_size: 0.5,
+            background_rgb: [0.04, 0.07, 0.11],
+            far: 30.0,
+            box_rgb: [0.9, 0.05, 0.05],
+        }
+    }
+}
+
+/// Images larger than this on a side are refused (a typo, not a camera).
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
+impl CameraConfig {
+    /// A camera that yields a real image: distinct look-at, up not along the view, fov in (0, 180),
+    /// size in 1..=MAX_IMAGE_SIDE.
+    pub fn check(&self, name: &str) -> Result<()> {
+        let d = [0, 1, 2].map(|i| self.look_at[i] - self.pos[i]);
+        let n = |v: [f32; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        let finite = self.pos.iter().chain(&self.look_at).chain(&self.up).all(|x| x.is_finite());
+        if !finite || n(d) < 1e-6 {
+            bail!("{name}: look_at must differ from pos (both finite), got pos {:?} look_at {:?}", self.pos, self.look_at);
+        }
+        let [a, b, c] = self.up;
+        let x = [d[1] * c - d[2] * b, d[2] * a - d[0] * c, d[0] * b - d[1] * a];
+        if n(self.up) < 1e-6 || n(x) < 1e-4 * n(d) * n(self.up) {
+            bail!("{name}: up {:?} must not be zero or parallel to the view direction {:?}", self.up, d);
+        }
+        if !(self.fovy_deg > 0.0 && self.fovy_deg < 180.0) {
+            bail!("{name}: fovy_deg must be in (0, 180), got {}", self.fovy_deg);
+        }
+        if !(1..=MAX_IMAGE_SIDE).contains(&self.width) || !(1..=MAX_IMAGE_SIDE).contains(&self.height) {
+            bail!("{name}: width and height must be in 1..={MAX_IMAGE_SIDE}, got {} x {}", self.width, self.height);
+        }
+        Ok(())
+    }
 }
 
 /// Stage 1, the PPO teacher (the rsl_rl recipe of SPEC).
@@ -112,6 +203,8 @@ pub struct TaskConfig {
     pub tip_offset: f32,
     /// reward = exp(-keypoint distance) * reward_scale * sim.dt.
     pub reward_scale: f32,
+    /// The box's full extents (m), along its own x, y, z.
+    pub box_size: [f32; 3],
 }
 
 impl Default for TaskConfig {
@@ -127,6 +220,7 @@ impl Default for TaskConfig {
             keypoint_offset: 0.5,
             tip_offset: 0.06,
             reward_scale: 1.0,
+            box_size: [0.08, 0.03, 0.06],
         }
     }
 }
@@ -282,6 +376,26 @@ impl Config {
                 c.force_limit.len(),
                 c.default_qpos.len()
             );
+        }
+        if !self.task.box_size.iter().all(|&x| x > 0.0 && x.is_finite()) {
+            bail!("task.box_size must be three positive extents (m), got {:?}", self.task.box_size);
+        }
+        let r = &self.render;
+        let Some(first) = r.cameras.first() else { bail!("render.cameras must hold at least one camera") };
+        for (i, cam) in r.cameras.iter().enumerate() {
+            cam.check(&format!("render.cameras[{i}]"))?;
+            if (cam.width, cam.height) != (first.width, first.height) {
+                bail!("render.cameras must all have one size (they share an image tensor): camera {i} is {} x {}, camera 0 {} x {}", cam.width, cam.height, first.width, first.height);
+            }
+        }
+        r.scene_camera.check("render.scene_camera")?;
+        let l = r.light_dir;
+        let ok = |x: f32| x.is_finite();
+        if !(l.iter().all(|&x| ok(x)) && l.iter().any(|&x| x != 0.0)) || !(0.0..=1.0).contains(&r.ambient) {
+            bail!("render.light_dir must be a finite nonzero direction and render.ambient in [0, 1]");
+        }
+        if !(r.checker_size > 0.0 && r.far > 0.0 && r.env_spacing >= 0.0 && ok(r.checker_size) && ok(r.far) && ok(r.env_spacing)) {
+            bail!("render.checker_size and render.far must be > 0, render.env_spacing >= 0");
         }
         Ok(())
     }

@@ -29,6 +29,7 @@ pub mod config;
 pub mod cpu;
 pub mod gpu;
 pub mod model;
+pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;

@@ -97,25 +97,66 @@ fn info_names_the_adapter() {
     assert!(text.contains("max storage buffer binding"), "{text}");
 }
 
-fn bench_json(what: &str, extra: &[&str]) -> serde_json::Value {
+fn bench_json(what: &str, rate: &str, extra: &[&str]) -> serde_json::Value {
     let o = bin().args(["bench", what, "--envs", "64", "--steps", "2", "--warmup", "1", "--json"]).args(extra).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    for k in ["envs", "steps", "seconds", "env_steps_per_s", "adapter"] {
+    for k in ["envs", "steps", "seconds", rate, "adapter"] {
         assert!(!v[k].is_null(), "missing {k}: {v}");
     }
-    assert_eq!((v["envs"].as_u64(), v["steps"].as_u64()), (Some(64), Some(2)));
-    assert!(v["env_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!((v["bench"].as_str(), v["envs"].as_u64(), v["steps"].as_u64()), (Some(what), Some(64), Some(2)));
+    assert!(v[rate].as_f64().unwrap() > 0.0);
     v
 }
 
 #[test]
 fn bench_json_has_the_contract_fields() {
-    let v = bench_json("physics", &["--cpu-seconds", "0.01"]);
+    let v = bench_json("physics", "env_steps_per_s", &["--cpu-seconds", "0.01"]);
     for k in ["cpu_env_steps_per_s", "speedup"] {
         assert!(!v[k].is_null(), "missing {k}: {v}");
     }
-    assert_eq!(bench_json("env", &[])["bench"], "env");
+    bench_json("env", "env_steps_per_s", &[]);
+    let v = bench_json("render", "frames_per_s", &[]);
+    assert_eq!((v["frames"].as_u64(), v["width"].as_u64(), v["height"].as_u64(), v["cameras"].as_u64()), (Some(128), Some(64), Some(64), Some(2)));
+}
+
+#[test]
+fn render_writes_the_student_and_scene_views_as_pngs() {
+    let dir = tmp("render");
+    let o = bin().args(["render", "--envs", "2", "--out"]).arg(&dir).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    for (name, size) in [("env0_left", 256), ("env0_right", 256), ("env1_left", 256), ("env1_right", 256), ("scene", 640)] {
+        let file = std::fs::File::open(dir.join(format!("{name}.png"))).unwrap_or_else(|e| panic!("{name}.png: {e}"));
+        let mut reader = png::Decoder::new(std::io::BufReader::new(file)).read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.color_type), (size, png::ColorType::Rgb), "{name}");
+        // Not a flat image: ground, arm and box give many colours.
+        let colours: std::collections::BTreeSet<&[u8]> = buf[..info.buffer_size()].chunks(3).collect();
+        assert!(colours.len() > 10, "{name}: {} colours", colours.len());
+    }
+}
+
+#[test]
+fn a_degenerate_camera_is_a_config_error() {
+    let cases = [
+        ("look_at = [1.25, 0.3, 0.3]", "look_at must differ"),
+        ("look_at = [1.25, 0.3, 0.0]", "parallel"),
+        ("fovy_deg = 180.0", "fovy_deg"),
+        ("width = 0", "width and height"),
+        ("height = 100000", "width and height"),
+    ];
+    for (i, (line, msg)) in cases.iter().enumerate() {
+        let cfg = tmp(&format!("camera{i}.toml"));
+        let mut cam = String::from("pos = [1.25, 0.3, 0.3]\nlook_at = [0.0, 0.0, 0.0]\nfovy_deg = 60.0\nwidth = 64\nheight = 64\n");
+        let key = line.split(" = ").next().unwrap();
+        cam = cam.lines().filter(|l| !l.starts_with(key)).map(|l| format!("{l}\n")).collect::<String>() + line + "\n";
+        std::fs::write(&cfg, format!("[[render.cameras]]\n{cam}")).unwrap();
+        let o = bin().args(["render", "--envs", "1", "--out"]).arg(tmp(&format!("camera{i}"))).arg("--config").arg(&cfg).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{line}: {}", stderr(&o));
+        let errors = our_errors(&o);
+        assert!(errors.len() == 1 && errors[0].contains(msg) && errors[0].contains("render.cameras[0]"), "{line}: {errors:?}");
+    }
 }
 
 /// A small training config for CLI runs: 64 environments, tiny networks, 4 steps per iteration.

@@ -1,13 +1,17 @@
-//! `grasp-gpu bench physics|env --envs N --steps K [--json]`: control steps per second on the GPU.
+//! `grasp-gpu bench physics|env|render --envs N --steps K [--json]`: throughput on the GPU.
 //! physics: substeps + kinematics + Jacobian, next to the single-thread CPU twin in the same run.
 //! env: the grasp task's whole step (action IK, physics, task, kinematics) under random actions
 //! drawn by Burn on the device each step.
+//! render: the student's stereo pair of every environment (one frame = both images of one
+//! environment), rendered --steps times from a reset scene.
 //! `--json` prints one object on stdout: bench, envs, steps, seconds, env_steps_per_s, adapter,
 //! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env substeps and
-//! stages_ms (each stage of the step alone, ms per call). A public contract: extend only.
+//! stages_ms (each stage of the step alone, ms per call); for render frames, frames_per_s, width,
+//! height, cameras, triangles. A public contract: extend only.
 
 use crate::config::Config;
 use crate::cpu;
+use crate::render::Renderer;
 use crate::rl::env::VecEnv;
 use crate::sim::Sim;
 use crate::task::grasp::GraspEnv;
@@ -42,6 +46,7 @@ pub struct Args {
 pub enum What {
     Physics,
     Env,
+    Render,
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
@@ -51,6 +56,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     match args.what {
         What::Physics => physics(cfg, args),
         What::Env => env(cfg, args),
+        What::Render => render(cfg, args),
     }
 }
 
@@ -101,6 +107,38 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
         println!("grasp env on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
         let list: Vec<String> = stages.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
         println!("ms per call (dynamics runs {} times a step): {}", sim.substeps, list.join(", "));
+    }
+    Ok(())
+}
+
+fn render(cfg: &Config, args: &Args) -> Result<()> {
+    let env = GraspEnv::new(cfg, args.envs)?;
+    env.reset_all(false);
+    env.sim.forward(&env.state);
+    let renderer = Renderer::new(&env.sim, cfg);
+    let views = renderer.student(args.envs)?;
+    let seconds = timed(env.sim.gpu, args.warmup, args.steps, || renderer.render(&env.state, &views))?;
+    let frames = args.envs * args.steps;
+    let rate = frames as f64 / seconds;
+    let [_, ch, h, w] = views.shape;
+    let adapter = &env.sim.gpu.adapter;
+    if args.json {
+        println!(
+            "{}",
+            json!({"bench": "render", "envs": args.envs, "steps": args.steps, "seconds": seconds, "frames": frames, "frames_per_s": rate,
+                   "width": w, "height": h, "cameras": ch / 3, "triangles": renderer.tris.len(),
+                   "adapter": adapter.name, "backend": format!("{:?}", adapter.backend)})
+        );
+    } else {
+        println!(
+            "render on {} ({:?}): {} envs x {} frames ({} cameras of {w} x {h}, {} triangles) in {seconds:.3} s = {rate:.0} frames/s",
+            adapter.name,
+            adapter.backend,
+            args.envs,
+            args.steps,
+            ch / 3,
+            renderer.tris.len()
+        );
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 
 pub mod bench;
 mod info;
+mod render;
 mod trace;
 mod train;
 
@@ -29,6 +30,8 @@ pub enum Command {
     Trace(trace::Args),
     /// Measure throughput (env-steps per second) on the GPU and of the CPU twin.
     Bench(bench::Args),
+    /// Write PNGs of the student's cameras and of the scene camera after a reset.
+    Render(render::Args),
     /// Train a policy: --stage rl, the PPO teacher on privileged state.
     Train(train::Args),
 }
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Info => info::run(),
         Command::Trace(args) => trace::run(&cfg, args),
         Command::Bench(args) => bench::run(&cfg, args),
+        Command::Render(args) => render::run(&cfg, args),
         Command::Train(args) => train::run(&cfg, args),
     });
     match result {

@@ -8,5 +8,6 @@ pub mod jacobian;
 pub mod kinematics;
 pub mod linalg;
 pub mod math;
+pub mod raster;
 pub mod rng;
 pub mod tree;

@@ -32,7 +32,12 @@ impl Gpu {
     /// workgroups) with `buffers` bound to @binding(0..) in order. Every binding must be used by the
     /// shader, and the shader must guard `gid.x` against its own count.
     pub fn launch(&self, stage: &'static str, threads: u32, buffers: &[&Handle]) {
-        let groups = threads.div_ceil(WORKGROUP);
+        self.launch_groups(stage, threads.div_ceil(WORKGROUP), buffers);
+    }
+
+    /// Dispatches `groups` workgroups of `stage` (each of WORKGROUP threads): for shaders that give a
+    /// whole workgroup one item, as the rasterizer does with a tile.
+    pub fn launch_groups(&self, stage: &'static str, groups: u32, buffers: &[&Handle]) {
         if groups == 0 {
             return;
         }

@@ -1,0 +1,176 @@
+//! Rendering: cameras, the tessellated scene, and the dispatcher of shaders/raster.wgsl (twin:
+//! src/cpu/raster.rs). The rasterizer reads link poses from the kinematics buffers (xpos, xquat) and
+//! the box's pose from box_pose, so the caller runs `sim.forward` (or `kinematics`) first.
+//!
+//! | buffer | shape                              | meaning                                   | unit |
+//! |--------|------------------------------------|-------------------------------------------|------|
+//! | tris   | (n_tri) Tri                        | scene triangles in their body frames      | m    |
+//! | cams   | (n_cam) Camera                     | a view set's cameras, precomputed         |      |
+//! | image  | (n_env / per_view, 3 n_cam, H, W)  | RGB in [0, 1]: camera c in channels 3c..  |      |
+//!
+//! The student's image tensor (n, 6, 64, 64) is one view set: every environment through the left
+//! and the right camera. The scene camera is another: one view of several environments on a grid.
+//! A set larger than the device's biggest buffer (128 MiB on lavapipe: 2048 stereo pairs of 64 x 64
+//! are 192 MiB) is split by environments into several images, one launch each.
+
+pub mod gpu;
+pub mod image;
+pub mod mesh;
+
+use crate::config::{CameraConfig, Config, RenderConfig};
+use crate::gpu::Gpu;
+use crate::sim::{Sim, State};
+use anyhow::{Result, bail};
+use burn::tensor::Tensor;
+use cubecl::server::Handle;
+use gpu::{Camera, RasterOpt, TILE, Tri};
+
+/// The scene's triangles on the GPU, and the options every view set shares.
+pub struct Renderer {
+    gpu: &'static Gpu,
+    pub tris: Vec<Tri>,
+    tris_buf: Handle,
+    n_body: u32,
+    cfg: RenderConfig,
+}
+
+/// A set of views rendered by one call: cameras, and the launches that fill its image.
+pub struct Views {
+    pub cams: Vec<Camera>,
+    cams_buf: Handle,
+    pub launches: Vec<Launch>,
+    /// The whole set's shape (views / cameras, 3 * cameras, height, width); launch k holds rows
+    /// launches[k].opt.view0 / cameras ..
+    pub shape: [usize; 4],
+}
+
+/// One dispatch: its options, workgroups, and the image part it fills (its own buffer).
+pub struct Launch {
+    pub opt: RasterOpt,
+    groups: u32,
+    opt_buf: Handle,
+    pub image: Handle,
+    pub shape: [usize; 4],
+}
+
+/// Pinhole camera of a checked config: orthonormal basis, focal length in pixels, principal point.
+pub fn camera(c: &CameraConfig) -> Camera {
+    let sub = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let cross = |a: [f32; 3], b: [f32; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let unit = |a: [f32; 3]| {
+        let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        a.map(|x| x / n)
+    };
+    let fwd = unit(sub(c.look_at, c.pos));
+    let right = unit(cross(fwd, c.up));
+    let up = cross(right, fwd);
+    let f = 0.5 * c.height as f32 / (0.5 * c.fovy_deg.to_radians()).tan();
+    Camera { pos: c.pos, fx: f, right, fy: f, up, cx: 0.5 * c.width as f32, fwd, cy: 0.5 * c.height as f32 }
+}
+
+impl Renderer {
+    /// Tessellates the model's visual geoms and the task's box (config `task.box_size`).
+    pub fn new(sim: &Sim, cfg: &Config) -> Self {
+        let half = cfg.task.box_size.map(|x| 0.5 * x);
+        let tris = mesh::scene(&sim.model, half, cfg.render.box_rgb);
+        Self { gpu: sim.gpu, tris_buf: sim.gpu.upload(&tris), tris, n_body: sim.model.n_body() as u32, cfg: cfg.render.clone() }
+    }
+
+    /// The student's view set: each of `n_env` environments through every `render.cameras` camera.
+    pub fn student(&self, n_env: usize) -> Result<Views> {
+        self.views(&self.cfg.cameras, n_env, 1, None)
+    }
+
+    /// The scene camera's single view of environments 0 .. n_show on a grid.
+    pub fn scene(&self, n_show: usize) -> Result<Views> {
+        self.views(&[self.cfg.scene_camera.clone()], n_show, n_show, None)
+    }
+
+    /// Views of `n_env` environments, `per_view` of them in each view, through each of `cams` (all
+    /// one size); `max_views` caps the views of one launch (`None`: as many as the device binds).
+    pub fn views(&self, cams: &[CameraConfig], n_env: usize, per_view: usize, max_views: Option<usize>) -> Result<Views> {
+        let (w, h) = (cams[0].width, cams[0].height);
+        if n_env == 0 || per_view == 0 {
+            bail!("nothing to render: {n_env} environments, {per_view} per view");
+        }
+        let n_view = n_env.div_ceil(per_view) * cams.len();
+        let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        let tiles = (tiles_x * tiles_y) as usize;
+        // A launch's views: whole environments (all cameras), as many as one buffer holds and one
+        // dispatch dimension counts.
+        let view_bytes = 3 * (w * h) as u64 * 4;
+        let limits = &self.gpu.limits;
+        let max_bytes = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let fit = (max_bytes / view_bytes).min(limits.max_compute_workgroups_per_dimension as u64 / tiles as u64);
+        let per_launch = (max_views.map_or(fit, |m| fit.min(m as u64)) as usize / cams.len()) * cams.len();
+        if per_launch == 0 {
+            bail!("{} views of {w} x {h} are larger than this device's biggest buffer ({max_bytes} bytes)", cams.len());
+        }
+        let cols = (per_view as f64).sqrt().ceil() as u32;
+        let r = &self.cfg;
+        let norm = (r.light_dir.iter().map(|x| x * x).sum::<f32>()).sqrt();
+        let base = RasterOpt {
+            light: r.light_dir.map(|x| x / norm),
+            ambient: r.ambient,
+            ground_a: r.ground_rgb[0],
+            checker: r.checker_size,
+            ground_b: r.ground_rgb[1],
+            far: r.far,
+            background: r.background_rgb,
+            spacing: r.env_spacing,
+            n_env: n_env as u32,
+            n_body: self.n_body,
+            n_tri: self.tris.len() as u32,
+            n_cam: cams.len() as u32,
+            width: w,
+            height: h,
+            tiles_x,
+            tiles_y,
+            env_per_view: per_view as u32,
+            grid_cols: cols,
+            grid_rows: (per_view as u32).div_ceil(cols),
+            view0: 0,
+            n_view: 0,
+            pad0: 0,
+            pad1: 0,
+            pad2: 0,
+        };
+        let n_cam = cams.len();
+        let launches = (0..n_view)
+            .step_by(per_launch)
+            .map(|v0| {
+                let n = per_launch.min(n_view - v0);
+                let opt = RasterOpt { view0: v0 as u32, n_view: n as u32, ..base };
+                let shape = [n / n_cam, 3 * n_cam, h as usize, w as usize];
+                let image = self.gpu.upload(&vec![0f32; shape.iter().product()]);
+                Launch { opt, groups: (n * tiles) as u32, opt_buf: self.gpu.upload(&[opt]), image, shape }
+            })
+            .collect();
+        let cams: Vec<Camera> = cams.iter().map(camera).collect();
+        Ok(Views { cams_buf: self.gpu.upload(&cams), cams, launches, shape: [n_view / n_cam, 3 * n_cam, h as usize, w as usize] })
+    }
+
+    /// Renders every view of `v` from the poses in `s`, into its images.
+    pub fn render(&self, s: &State, v: &Views) {
+        for l in &v.launches {
+            self.gpu.launch_groups("raster", l.groups, &[&l.opt_buf, &v.cams_buf, &self.tris_buf, &s.xpos, &s.xquat, &s.box_pose, &l.image]);
+        }
+    }
+
+    /// The view set's images as Burn tensors (views, 3 * cameras, height, width) sharing the buffers:
+    /// one tensor, unless the set is larger than the device's biggest buffer.
+    pub fn images(&self, v: &Views) -> Vec<Tensor<4>> {
+        v.launches.iter().map(|l| self.gpu.tensor(&l.image, l.shape)).collect()
+    }
+}
+
+impl Views {
+    /// The whole set's pixels on the host, launch parts in order: (views, 3 * cameras, H, W).
+    pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(self.shape.iter().product());
+        for l in &self.launches {
+            out.extend(gpu.read::<f32>(&l.image)?);
+        }
+        Ok(out)
+    }
+}
