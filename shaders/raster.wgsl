@@ -1,9 +1,12 @@
-// The stereo / scene rasterizer: one workgroup per (view, 64 x 64 tile), 64 threads, each owning an
-// 8 x 8 block of pixels with its own depth and colour. Triangles are posed, culled, shaded (flat
-// Lambert, one directional light + ambient) and projected CHUNK at a time into workgroup memory by
-// all threads together, then every thread rasterizes them into its block. The ground is not
-// triangles: each pixel's ray meets the plane z = 0 analytically (a checker), so nothing behind the
-// camera needs clipping. Twin: src/cpu/raster.rs. Dispatcher: src/render/mod.rs.
+// The stereo / scene rasterizer: one workgroup per (view, 64 x 64 tile) of 64 threads, a visibility
+// buffer in workgroup memory. Per environment in the view: every thread takes triangles t = lid,
+// lid + 64, ..., poses, culls and projects one, and folds each pixel it covers into the buffer with
+// atomicMax of (quantised 1 / depth, t + 1), so the nearest triangle wins whatever the order (ties
+// to the higher index: the result is deterministic). Then each thread resolves its 64 pixels: the
+// winning triangle's flat Lambert shade (one directional light + ambient, kept per triangle in
+// workgroup memory as it is rasterized) if it is nearer than what the pixel already shows. The ground is not triangles: each pixel's ray meets z = 0 analytically
+// (a checker), so nothing behind the camera needs clipping. Twin: src/cpu/raster.rs. Dispatcher:
+// src/render/mod.rs.
 //
 // | binding | name     | shape                      | meaning                                      | unit    |
 // |---------|----------|----------------------------|----------------------------------------------|---------|
@@ -27,14 +30,15 @@
 @group(0) @binding(6) var<storage, read_write> image: array<f32>;
 
 const TILE: u32 = 64u;
-const SUB: u32 = 8u;
-const CHUNK: u32 = 256u;
+const THREADS: u32 = 64u;
+// Pixels of a tile each thread resolves: lid, lid + 64, ...
+const PER_THREAD: u32 = 64u;
 
-// Staged triangles: three vertices (x, y in pixels, 1 / depth; w of the first = 1 / doubled area)
-// and the packed shaded colour (0 = dropped: back face, behind the camera, or degenerate).
-var<workgroup> screen: array<vec4<f32>, 768>;
-var<workgroup> shade: array<u32, 256>;
-// Loop bounds every thread must agree on (barriers sit inside the loops): n_tri, envs in the view.
+// Per tile pixel: (quantised 1 / depth) << TRI_BITS | (triangle + 1); 0 = no triangle.
+var<workgroup> vis: array<atomic<u32>, 4096>;
+// Per triangle facing the camera: its packed shaded colour in this environment.
+var<workgroup> shade: array<u32, MAX_TRI>;
+// Loop bounds every thread must agree on (barriers sit inside the loop): n_tri, envs in the view.
 var<workgroup> bounds: vec2<u32>;
 
 fn lambert(cos_light: f32) -> f32 {
@@ -68,12 +72,8 @@ fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
     return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
 }
 
-// Poses, culls, shades and projects triangle t of environment env into slot i.
-fn stage(t: u32, i: u32, env: u32, offset: vec3<f32>, cam: Camera) {
-    shade[i] = 0u;
-    if t >= opt.n_tri {
-        return;
-    }
+// Triangle t of environment env in the world, shifted by its grid offset.
+fn posed(t: u32, env: u32, offset: vec3<f32>) -> array<vec3<f32>, 3> {
     let tri = tris[t];
     var p: vec3<f32>;
     var q: vec4<f32>;
@@ -87,16 +87,25 @@ fn stage(t: u32, i: u32, env: u32, offset: vec3<f32>, cam: Camera) {
         q = vec4<f32>(xquat[4u * k], xquat[4u * k + 1u], xquat[4u * k + 2u], xquat[4u * k + 3u]);
     }
     p += offset;
-    let a = p + quat_rotate(q, tri.a);
-    let b = p + quat_rotate(q, tri.b);
-    let c = p + quat_rotate(q, tri.c);
-    let n = normalize(cross(b - a, c - a));
-    if !(dot(n, a - cam.pos) < 0.0) {
+    return array<vec3<f32>, 3>(p + quat_rotate(q, tri.a), p + quat_rotate(q, tri.b), p + quat_rotate(q, tri.c));
+}
+
+fn normal(v: array<vec3<f32>, 3>) -> vec3<f32> {
+    return normalize(cross(v[1] - v[0], v[2] - v[0]));
+}
+
+// Folds triangle t of environment env into the visibility buffer of the tile at (tx0, ty0) whose
+// pixels inside the image are x < x_end, y < y_end.
+fn raster(t: u32, env: u32, offset: vec3<f32>, cam: Camera, tx0: u32, ty0: u32, x_end: u32, y_end: u32) {
+    let v = posed(t, env, offset);
+    let n = normal(v);
+    if !(dot(n, v[0] - cam.pos) < 0.0) {
         return; // facing away (or not finite)
     }
-    let sa = project(cam, a);
-    var sb = project(cam, b);
-    var sc = project(cam, c);
+    shade[t] = pack4x8unorm(vec4<f32>(tris[t].rgb * lambert(dot(n, opt.light)), 1.0));
+    let sa = project(cam, v[0]);
+    var sb = project(cam, v[1]);
+    var sc = project(cam, v[2]);
     if !(min(sa.w, min(sb.w, sc.w)) >= NEAR) {
         return;
     }
@@ -110,10 +119,27 @@ fn stage(t: u32, i: u32, env: u32, offset: vec3<f32>, cam: Camera) {
     if !(area > 1e-9) {
         return;
     }
-    screen[3u * i] = vec4<f32>(sa.xyz, 1.0 / area);
-    screen[3u * i + 1u] = vec4<f32>(sb.xyz, 0.0);
-    screen[3u * i + 2u] = vec4<f32>(sc.xyz, 0.0);
-    shade[i] = pack4x8unorm(vec4<f32>(tri.rgb * lambert(dot(n, opt.light)), 1.0));
+    let inv_area = 1.0 / area;
+    let lo = min(sa.xy, min(sb.xy, sc.xy));
+    let hi = max(sa.xy, max(sb.xy, sc.xy));
+    // Pixels whose centres lie in the bounding box, clipped to the tile.
+    let px0 = i32(max(ceil(lo.x - 0.5), f32(tx0)));
+    let px1 = i32(min(floor(hi.x - 0.5), f32(x_end) - 1.0));
+    let py0 = i32(max(ceil(lo.y - 0.5), f32(ty0)));
+    let py1 = i32(min(floor(hi.y - 0.5), f32(y_end) - 1.0));
+    for (var y = py0; y <= py1; y++) {
+        for (var x = px0; x <= px1; x++) {
+            let p = vec2<f32>(f32(x) + 0.5, f32(y) + 0.5);
+            let w0 = edge(sb.xy, sc.xy, p);
+            let w1 = edge(sc.xy, sa.xy, p);
+            let w2 = edge(sa.xy, sb.xy, p);
+            if w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0 {
+                let iz = (w0 * sa.z + w1 * sb.z + w2 * sc.z) * inv_area;
+                let key = (u32(min(iz * DEPTH_SCALE, DEPTH_MAX)) << TRI_BITS) | (t + 1u);
+                atomicMax(&vis[u32(y - i32(ty0)) * TILE + u32(x - i32(tx0))], key);
+            }
+        }
+    }
 }
 
 @compute @workgroup_size(64)
@@ -130,75 +156,54 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     let b = workgroupUniformLoad(&bounds);
 
-    // This thread's block of pixels, and the part of it inside the image.
-    let x0 = (tile % opt.tiles_x) * TILE + (lid % SUB) * SUB;
-    let y0 = (tile / opt.tiles_x) * TILE + (lid / SUB) * SUB;
-    let x_end = min(x0 + SUB, opt.width);
-    let y_end = min(y0 + SUB, opt.height);
-    var depth: array<f32, 64>;
-    var color: array<u32, 64>;
-    for (var y = y0; y < y_end; y++) {
-        for (var x = x0; x < x_end; x++) {
-            let g = ground(cam, f32(x) + 0.5, f32(y) + 0.5);
-            let j = (y - y0) * SUB + (x - x0);
-            depth[j] = bitcast<f32>(g.x);
-            color[j] = g.y;
-        }
+    let tx0 = (tile % opt.tiles_x) * TILE;
+    let ty0 = (tile / opt.tiles_x) * TILE;
+    let x_end = min(tx0 + TILE, opt.width);
+    let y_end = min(ty0 + TILE, opt.height);
+    // This thread's pixels: tile pixel j = lid + 64 r is (tx0 + j % 64, ty0 + j / 64), i.e. row r.
+    var depth: array<f32, PER_THREAD>;
+    var color: array<u32, PER_THREAD>;
+    for (var r = 0u; r < PER_THREAD; r++) {
+        let g = ground(cam, f32(tx0 + lid) + 0.5, f32(ty0 + r) + 0.5);
+        depth[r] = bitcast<f32>(g.x);
+        color[r] = g.y;
     }
 
     for (var k = 0u; k < b.y; k++) {
         let col = k % opt.grid_cols;
         let row = k / opt.grid_cols;
         let offset = opt.spacing * vec3<f32>(0.5 * f32(opt.grid_rows - 1u) - f32(row), f32(col) - 0.5 * f32(opt.grid_cols - 1u), 0.0);
-        for (var t0 = 0u; t0 < b.x; t0 += CHUNK) {
-            for (var i = lid; i < CHUNK; i += 64u) {
-                stage(t0 + i, i, env0 + k, offset, cam);
-            }
-            workgroupBarrier();
-            let m = min(CHUNK, b.x - t0);
-            for (var i = 0u; i < m; i++) {
-                let rgb = shade[i];
-                if rgb == 0u {
-                    continue;
-                }
-                let sa = screen[3u * i];
-                let sb = screen[3u * i + 1u];
-                let sc = screen[3u * i + 2u];
-                let lo = min(sa.xy, min(sb.xy, sc.xy));
-                let hi = max(sa.xy, max(sb.xy, sc.xy));
-                // Pixels whose centres lie in the bounding box, clipped to this block.
-                let px0 = i32(max(ceil(lo.x - 0.5), f32(x0)));
-                let px1 = i32(min(floor(hi.x - 0.5), f32(x_end) - 1.0));
-                let py0 = i32(max(ceil(lo.y - 0.5), f32(y0)));
-                let py1 = i32(min(floor(hi.y - 0.5), f32(y_end) - 1.0));
-                for (var y = py0; y <= py1; y++) {
-                    for (var x = px0; x <= px1; x++) {
-                        let p = vec2<f32>(f32(x) + 0.5, f32(y) + 0.5);
-                        let w0 = edge(sb.xy, sc.xy, p);
-                        let w1 = edge(sc.xy, sa.xy, p);
-                        let w2 = edge(sa.xy, sb.xy, p);
-                        if w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0 {
-                            let iz = (w0 * sa.z + w1 * sb.z + w2 * sc.z) * sa.w;
-                            let j = u32(y - i32(y0)) * SUB + u32(x - i32(x0));
-                            if iz > depth[j] {
-                                depth[j] = iz;
-                                color[j] = rgb;
-                            }
-                        }
-                    }
-                }
-            }
-            workgroupBarrier();
+        let env = env0 + k;
+        for (var r = 0u; r < PER_THREAD; r++) {
+            atomicStore(&vis[lid + THREADS * r], 0u);
         }
+        workgroupBarrier();
+        for (var t = lid; t < b.x; t += THREADS) {
+            raster(t, env, offset, cam, tx0, ty0, x_end, y_end);
+        }
+        workgroupBarrier();
+        for (var r = 0u; r < PER_THREAD; r++) {
+            let key = atomicLoad(&vis[lid + THREADS * r]);
+            if key != 0u {
+                let iz = f32(key >> TRI_BITS) / DEPTH_SCALE;
+                if iz > depth[r] {
+                    depth[r] = iz;
+                    color[r] = shade[(key & TRI_MASK) - 1u];
+                }
+            }
+        }
+        workgroupBarrier();
     }
 
-    if local_view >= opt.n_view {
+    let x = tx0 + lid;
+    if local_view >= opt.n_view || x >= x_end {
         return;
     }
     let plane = opt.width * opt.height;
-    for (var y = y0; y < y_end; y++) {
-        for (var x = x0; x < x_end; x++) {
-            let c = unpack4x8unorm(color[(y - y0) * SUB + (x - x0)]);
+    for (var r = 0u; r < PER_THREAD; r++) {
+        let y = ty0 + r;
+        if y < y_end {
+            let c = unpack4x8unorm(color[r]);
             let k = local_view * 3u * plane + y * opt.width + x;
             image[k] = c.x;
             image[k + plane] = c.y;

@@ -20,7 +20,7 @@ fn scene(n: usize) -> Scene {
     let cfg = Config::default();
     let sim = Sim::new(&cfg).unwrap();
     let state = sim.state(n);
-    let renderer = Renderer::new(&sim, &cfg);
+    let renderer = Renderer::new(&sim, &cfg).unwrap();
     Scene { sim, state, renderer, cfg }
 }
 

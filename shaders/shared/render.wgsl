@@ -58,3 +58,12 @@ struct RasterOpt {
 
 // Nearest depth drawn (m): a triangle with a vertex closer than this to the camera plane is dropped.
 const NEAR: f32 = 0.01;
+
+// The visibility key of a pixel: 1 / depth (at most 1 / NEAR) quantised to 20 bits above the
+// triangle's index + 1 in 12 bits. Resolution in 1 / depth: 1e-4 / m (0.1 mm at 1 m, 1.2 mm at
+// 3.5 m). An environment holds at most MAX_TRI triangles (their colours sit in workgroup memory).
+const MAX_TRI: u32 = 2048u;
+const TRI_BITS: u32 = 12u;
+const TRI_MASK: u32 = 4095u;
+const DEPTH_MAX: f32 = 1048575.0;
+const DEPTH_SCALE: f32 = 10485.75; // DEPTH_MAX * NEAR

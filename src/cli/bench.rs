@@ -115,7 +115,7 @@ fn render(cfg: &Config, args: &Args) -> Result<()> {
     let env = GraspEnv::new(cfg, args.envs)?;
     env.reset_all(false);
     env.sim.forward(&env.state);
-    let renderer = Renderer::new(&env.sim, cfg);
+    let renderer = Renderer::new(&env.sim, cfg)?;
     let views = renderer.student(args.envs)?;
     let seconds = timed(env.sim.gpu, args.warmup, args.steps, || renderer.render(&env.state, &views))?;
     let frames = args.envs * args.steps;

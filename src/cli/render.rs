@@ -38,7 +38,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let env = GraspEnv::new(cfg, args.envs)?;
     env.reset_all(false);
     env.sim.forward(&env.state);
-    let renderer = Renderer::new(&env.sim, cfg);
+    let renderer = Renderer::new(&env.sim, cfg)?;
     let (student, scene) = (renderer.student(args.envs)?, renderer.scene(args.envs)?);
     renderer.render(&env.state, &student);
     renderer.render(&env.state, &scene);

@@ -5,9 +5,17 @@ use bytemuck::{Pod, Zeroable};
 
 /// Mirrors WGSL `NEAR` (m).
 pub const NEAR: f32 = 0.01;
-/// Mirrors the raster shader's tile side and per-thread block side (pixels).
+/// Mirrors the raster shader's tile side (pixels).
 pub const TILE: u32 = 64;
-pub const SUB: u32 = 8;
+/// Mirrors WGSL `MAX_TRI`: triangles per environment.
+pub const MAX_TRI: usize = 2048;
+/// Workgroup memory of the raster shader (bytes): visibility keys of a tile, triangle colours, bounds.
+pub const WORKGROUP_BYTES: u32 = 4 * (TILE * TILE) + 4 * MAX_TRI as u32 + 8;
+/// Mirror WGSL `TRI_BITS`, `TRI_MASK`, `DEPTH_MAX`, `DEPTH_SCALE`: the visibility key.
+pub const TRI_BITS: u32 = 12;
+pub const TRI_MASK: u32 = 4095;
+pub const DEPTH_MAX: f32 = 1048575.0;
+pub const DEPTH_SCALE: f32 = 10485.75;
 
 /// Mirrors WGSL `Tri`.
 #[repr(C)]

@@ -70,10 +70,17 @@ pub fn camera(c: &CameraConfig) -> Camera {
 
 impl Renderer {
     /// Tessellates the model's visual geoms and the task's box (config `task.box_size`).
-    pub fn new(sim: &Sim, cfg: &Config) -> Self {
+    pub fn new(sim: &Sim, cfg: &Config) -> Result<Self> {
         let half = cfg.task.box_size.map(|x| 0.5 * x);
         let tris = mesh::scene(&sim.model, half, cfg.render.box_rgb);
-        Self { gpu: sim.gpu, tris_buf: sim.gpu.upload(&tris), tris, n_body: sim.model.n_body() as u32, cfg: cfg.render.clone() }
+        if tris.len() > gpu::MAX_TRI {
+            bail!("{} triangles in the scene; the rasterizer holds at most {}", tris.len(), gpu::MAX_TRI);
+        }
+        let have = sim.gpu.limits.max_compute_workgroup_storage_size;
+        if have < gpu::WORKGROUP_BYTES {
+            bail!("the rasterizer needs {} bytes of workgroup memory; this device has {have}", gpu::WORKGROUP_BYTES);
+        }
+        Ok(Self { gpu: sim.gpu, tris_buf: sim.gpu.upload(&tris), tris, n_body: sim.model.n_body() as u32, cfg: cfg.render.clone() })
     }
 
     /// The student's view set: each of `n_env` environments through every `render.cameras` camera.
