@@ -1,7 +1,7 @@
 //! grasp-gpu: a GPU engine that teaches a Franka Panda to grasp. WGSL compute shaders step thousands of
 //! environments; Burn, on the same wgpu device, trains the networks from those buffers in place.
 //!
-//! Layering (imports run one way): cli -> task -> sim -> model -> gpu/config, and rl beside them
+//! Layering (imports run one way): cli -> task -> render -> sim -> model -> gpu/config, and rl beside them
 //! (task implements rl's environment trait); cpu holds the shaders' twins.
 
 /// Asserts that a `#[repr(C)]` struct has the size and field offsets naga computes for the WGSL

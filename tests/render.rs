@@ -87,6 +87,10 @@ fn gpu_images_match_the_cpu_twin_on_random_states() {
         println!("{:?}: mean |gpu - cpu| {mean:.2e}, share beyond 8/255 {far:.2e}", v.shape);
         // Edge pixels where the two round a coverage or a depth test differently.
         assert!(mean < 1.0 / 255.0 && far <= 0.005, "{:?}: mean {mean}, far {far}", v.shape);
+        // The Burn tensor over the image buffer holds the same pixels: rendered in place, no copy.
+        let t = s.renderer.images(&v);
+        assert_eq!((t.len(), t[0].dims()), (1, v.shape));
+        assert_eq!(t[0].clone().into_data().to_vec::<f32>().unwrap(), gpu);
         // The image is not blank: the arm, the box and the ground all show.
         let distinct: std::collections::BTreeSet<u32> = gpu.iter().map(|x| (x * 255.0).round() as u32).collect();
         assert!(distinct.len() > 20, "{} distinct levels", distinct.len());
