@@ -205,6 +205,12 @@ pub struct TaskConfig {
     pub reward_scale: f32,
     /// The box's full extents (m), along its own x, y, z.
     pub box_size: [f32; 3],
+    /// kg/m^3 (600: the reference's default for simple objects, 0.0864 kg for SPEC's box).
+    pub box_density: f32,
+    /// Coulomb friction against the ground.
+    pub box_friction: f32,
+    /// false: the box stays where reset put it (training); true: a free body on the ground (evaluation).
+    pub box_free: bool,
 }
 
 impl Default for TaskConfig {
@@ -221,11 +227,20 @@ impl Default for TaskConfig {
             tip_offset: 0.06,
             reward_scale: 1.0,
             box_size: [0.08, 0.03, 0.06],
+            box_density: 600.0,
+            box_friction: 1.0,
+            box_free: false,
         }
     }
 }
 
 impl TaskConfig {
+    /// The box as a rigid body.
+    pub fn free_box(&self) -> crate::model::gpu::FreeBox {
+        let volume: f32 = self.box_size.iter().product();
+        crate::model::gpu::FreeBox::solid(self.box_size, self.box_density * volume, self.box_friction, self.box_free)
+    }
+
     /// Control steps per episode.
     pub fn max_len(&self, dt: f32) -> u32 {
         (self.episode_length_s / dt).round() as u32
@@ -379,6 +394,9 @@ impl Config {
         }
         if !self.task.box_size.iter().all(|&x| x > 0.0 && x.is_finite()) {
             bail!("task.box_size must be three positive extents (m), got {:?}", self.task.box_size);
+        }
+        if !(self.task.box_density > 0.0 && self.task.box_density.is_finite() && self.task.box_friction >= 0.0 && self.task.box_friction.is_finite()) {
+            bail!("task.box_density must be > 0 and task.box_friction >= 0");
         }
         let r = &self.render;
         let Some(first) = r.cameras.first() else { bail!("render.cameras must hold at least one camera") };

@@ -90,7 +90,7 @@ fn gpu_images_match_the_cpu_twin_on_random_states() {
         // The Burn tensor over the image buffer holds the same pixels: rendered in place, no copy.
         let t = s.renderer.images(&v);
         assert_eq!((t.len(), t[0].dims()), (1, v.shape));
-        assert_eq!(t[0].clone().into_data().to_vec::<f32>().unwrap(), gpu);
+        assert_eq!(t[0].clone().into_data().try_to_vec::<f32>().unwrap(), gpu);
         // The image is not blank: the arm, the box and the ground all show.
         let distinct: std::collections::BTreeSet<u32> = gpu.iter().map(|x| (x * 255.0).round() as u32).collect();
         assert!(distinct.len() > 20, "{} distinct levels", distinct.len());

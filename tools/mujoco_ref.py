@@ -18,6 +18,11 @@ replaced by one PD position actuator per dof with configs/grasp.toml's gains, fo
 control ranges = joint ranges, the implicitfast integrator at dt / substeps, contacts off.
   mujoco_ref.py compare OURS.json REF.json [--tol 1e-4]
       the largest position, rotation and Jacobian differences; exit 1 when any exceeds --tol.
+  mujoco_ref.py box
+      tests/data/box_golden.json: the task's box (configs/grasp.toml task.box_size, density 600 kg/m^3,
+      friction 1, MuJoCo's default contact parameters) as a free body on the ground plane, 12 s at
+      dt / substeps with implicitfast: dropped flat from 0.1 m, dropped tilted, and tossed. Every
+      0.1 s: centre, quaternion, kinetic and potential energy.
 
 The model is ../shared/reference/panda_nomesh.xml (never copied into the repository).
 """
@@ -232,6 +237,72 @@ def cmd_compare(a):
         sys.exit(1)
 
 
+BOX_CASES = {
+    # name: (centre, quaternion (w, x, y, z), linear velocity, angular velocity), world frame
+    "drop_flat": ([0.4, 0.0, 0.13], [0.0, 1.0, 0.0, 0.0], [0.0] * 3, [0.0] * 3),
+    "drop_tilted": ([0.4, 0.0, 0.15], [0.9396926, 0.2418448, 0.2418448, 0.0], [0.0] * 3, [0.0] * 3),
+    "toss": ([0.4, 0.0, 0.2], [1.0, 0.0, 0.0, 0.0], [0.5, 0.2, 1.0], [3.0, -2.0, 5.0]),
+}
+
+
+def cmd_box(a):
+    import mujoco
+
+    with open(CONFIG, "rb") as f:
+        cfg = tomllib.load(f)
+    size = cfg["task"]["box_size"]
+    mass = 600.0 * size[0] * size[1] * size[2]
+    dt = cfg["sim"]["dt"] / cfg["sim"]["substeps"]
+    xml = f"""<mujoco>
+  <option timestep="{dt}" gravity="0 0 -9.81" integrator="implicitfast"><flag energy="enable"/></option>
+  <worldbody>
+    <geom name="ground" type="plane" size="0 0 1" friction="1 0.005 0.0001"/>
+    <body name="box"><freejoint/>
+      <geom type="box" size="{size[0] / 2} {size[1] / 2} {size[2] / 2}" mass="{mass}" friction="1 0.005 0.0001"/>
+    </body>
+  </worldbody>
+</mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    cases = {}
+    every = round(0.1 / dt)
+    for name, (pos, quat, vel, omega) in BOX_CASES.items():
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = pos + quat
+        # free joint velocity: linear (world), angular (body frame)
+        q = np.array(quat) / np.linalg.norm(quat)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, q)
+        data.qvel[:] = vel + (rot.reshape(3, 3).T @ np.array(omega)).tolist()
+        samples = []
+        for k in range(round(12.0 / dt) + 1):
+            if k % every == 0:
+                mujoco.mj_forward(model, data)
+                r = lambda v: [round(float(x), 8) for x in v]
+                samples.append({"t": round(k * dt, 6), "pos": r(data.qpos[:3]), "quat": r(data.qpos[3:7]),
+                                "kinetic": r(data.energy[1:2])[0], "potential": r(data.energy[0:1])[0]})
+            mujoco.mj_step(model, data)
+        cases[name] = {"pos": pos, "quat": quat, "vel": vel, "omega": omega, "samples": samples}
+        last = samples[-1]
+        print("%s: final centre %s, penetration of the lowest corner %.2e m" % (name, np.round(last["pos"], 6), lowest(last, size)))
+    doc = {"source": "MuJoCo %s, a free box on a plane (tools/mujoco_ref.py box)" % mujoco.__version__,
+           "box_size": size, "mass": mass, "friction": 1.0, "timestep": dt, "gravity": [0.0, 0.0, -9.81], "cases": cases}
+    with open(os.path.join(DATA, "box_golden.json"), "w") as f:
+        json.dump(doc, f)
+
+
+def lowest(sample, size):
+    """Depth of the box's lowest corner below z = 0 (positive: into the ground)."""
+    import mujoco
+
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.array(sample["quat"]))
+    half = np.array(size) / 2
+    corners = [np.array(sample["pos"]) + rot.reshape(3, 3) @ (half * np.array([sx, sy, sz]))
+               for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    return -min(c[2] for c in corners)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -252,8 +323,9 @@ def main():
     c.add_argument("ref")
     c.add_argument("--tol", type=float, default=1e-4, help="link position (m), rotation (rad), Jacobian")
     c.add_argument("--qtol", type=float, default=1e-3, help="qpos (rad, m)")
+    sub.add_parser("box")
     a = p.parse_args()
-    {"goldens": cmd_goldens, "sample": cmd_sample, "trace": cmd_trace, "compare": cmd_compare}[a.cmd](a)
+    {"goldens": cmd_goldens, "sample": cmd_sample, "trace": cmd_trace, "compare": cmd_compare, "box": cmd_box}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -82,3 +82,16 @@ struct Dims {
     pad1: u32,
     pad2: u32,
 }
+
+// The task's box as a rigid body of its own, one per environment. free = 0: fixed where it is
+// (training); 1: a 6-dof free body on the ground plane (evaluation).
+struct FreeBox {
+    half: vec3<f32>,    // half extents along its own axes (m)
+    mass: f32,          // kg
+    inertia: vec3<f32>, // principal moments about the centre, box axes (kg m^2)
+    friction: f32,      // Coulomb coefficient against the ground
+    free: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}

@@ -2,6 +2,7 @@
 //! They are the reference the GPU kernels are tested against, and the baseline of the benchmarks.
 
 pub mod dynamics;
+pub mod free_box;
 pub mod grasp_task;
 pub mod ik;
 pub mod jacobian;

@@ -99,6 +99,29 @@ pub struct Geom {
     pub pad0: u32,
 }
 
+/// Mirrors WGSL `FreeBox`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct FreeBox {
+    pub half: [f32; 3],
+    pub mass: f32,
+    pub inertia: [f32; 3],
+    pub friction: f32,
+    pub free: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+}
+
+impl FreeBox {
+    /// A solid box of full extents `size` (m) and `mass` (kg).
+    pub fn solid(size: [f32; 3], mass: f32, friction: f32, free: bool) -> Self {
+        let [x, y, z] = size.map(|s| s * s);
+        let inertia = [y + z, x + z, x + y].map(|s| mass * s / 12.0);
+        Self { half: size.map(|s| 0.5 * s), mass, inertia, friction, free: free as u32, pad0: 0, pad1: 0, pad2: 0 }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -109,5 +132,6 @@ mod tests {
         assert_wgsl_layout!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
         assert_wgsl_layout!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
         assert_wgsl_layout!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);
+        assert_wgsl_layout!(super::FreeBox, "FreeBox", [half, mass, inertia, friction, free, pad0, pad1, pad2]);
     }
 }

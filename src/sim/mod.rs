@@ -2,6 +2,7 @@
 //! grasping.
 
 mod dynamics;
+mod free_box;
 mod ik;
 mod jacobian;
 mod kinematics;
@@ -13,7 +14,7 @@ pub use state::{Frame, State};
 use crate::config::Config;
 use crate::gpu::Gpu;
 use crate::model::Model;
-use crate::model::gpu::{IkOpt, Opt};
+use crate::model::gpu::{FreeBox, IkOpt, Opt};
 use anyhow::Result;
 use cubecl::server::Handle;
 
@@ -26,6 +27,8 @@ pub struct Sim {
     pub ik_opt: IkOpt,
     /// Physics substeps per control step.
     pub substeps: u32,
+    /// The box every new state starts with (config `task.box_*`).
+    pub free_box: FreeBox,
     /// Read-only, shared by all environments: (n_body) Body, (nv) Dof, Opt, IkOpt.
     pub(crate) bodies: Handle,
     dofs: Handle,
@@ -62,11 +65,12 @@ impl Sim {
             opt,
             ik_opt,
             substeps: cfg.sim.substeps,
+            free_box: cfg.task.free_box(),
         })
     }
 
     /// A state for `n_env` environments, at qpos = 0 until set.
     pub fn state(&self, n_env: usize) -> State {
-        State::new(self.gpu, &self.model, n_env)
+        State::new(self.gpu, &self.model, self.free_box, n_env)
     }
 }

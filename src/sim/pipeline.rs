@@ -9,10 +9,12 @@ impl Sim {
         self.hand_jacobian(s);
     }
 
-    /// The physics substeps of one control step towards the PD targets in `s.ctrl`.
+    /// The physics substeps of one control step towards the PD targets in `s.ctrl`: the arm, then
+    /// the box where it is free (no contacts between the two yet).
     pub fn physics(&self, s: &State) {
         for _ in 0..self.substeps {
             self.dynamics(s);
+            self.free_box(s);
         }
     }
 

@@ -13,11 +13,13 @@
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
 //! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
-//! | box_pose     | (n_env, 7)         | the box's centre + orientation (fixed for now) | m, wxyz    |
+//! | box_pose     | (n_env, 7)         | the box's centre + orientation                 | m, wxyz    |
+//! | box_vel      | (n_env, 6)         | its linear, then angular velocity (world)      | m/s, rad/s |
+//! | boxes        | (n_env) FreeBox    | its size, mass, inertia, friction, free or not |            |
 
 use crate::gpu::Gpu;
 use crate::model::Model;
-use crate::model::gpu::Dims;
+use crate::model::gpu::{Dims, FreeBox};
 use anyhow::Result;
 use burn::tensor::Tensor;
 use cubecl::server::Handle;
@@ -36,6 +38,8 @@ pub struct State {
     pub ik_solution: Handle,
     pub ik_converged: Handle,
     pub box_pose: Handle,
+    pub box_vel: Handle,
+    pub boxes: Handle,
     /// Launch sizes: for kinematics, and for the hand Jacobian (`body` = hand).
     pub(crate) dims: Handle,
     pub(super) dims_hand: Handle,
@@ -53,7 +57,7 @@ pub struct Frame {
 }
 
 impl State {
-    pub(super) fn new(gpu: &Gpu, model: &Model, n_env: usize) -> Self {
+    pub(super) fn new(gpu: &Gpu, model: &Model, free_box: FreeBox, n_env: usize) -> Self {
         let (nb, nq, nv) = (model.n_body(), model.nq, model.nv);
         let dims = Dims { n_env: n_env as u32, n_body: nb as u32, nq: nq as u32, nv: nv as u32, body: 0, pad0: 0, pad1: 0, pad2: 0 };
         let zeros = |n: usize| gpu.upload(&vec![0f32; n]);
@@ -71,6 +75,8 @@ impl State {
             ik_solution: zeros(n_env * nq),
             ik_converged: zeros(n_env),
             box_pose: gpu.upload(&[0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0].repeat(n_env)),
+            box_vel: zeros(n_env * 6),
+            boxes: gpu.upload(&vec![free_box; n_env]),
             dims: gpu.upload(&[dims]),
             dims_hand: gpu.upload(&[Dims { body: model.hand as u32, ..dims }]),
             n_body: nb,
