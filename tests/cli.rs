@@ -54,6 +54,25 @@ fn trace_of_the_example_writes_every_required_field() {
 }
 
 #[test]
+fn trace_drops_a_free_box_and_keeps_a_fixed_one() {
+    let (input, out) = (tmp("box_in.json"), tmp("box_out.json"));
+    let q = "[0, -0.785, 0, -2.356, 0, 1.571, 0.785, 0.04, 0.04]";
+    let ctrl = vec![q; 100].join(", ");
+    let env = |extra: &str| format!(r#"{{"qpos": {q}, "box_pos": [0.4, 0.0, 0.2], "box_quat": [1, 0, 0, 0], "ctrl": [{ctrl}]{extra}}}"#);
+    let text = format!(r#"{{"envs": [{}, {}, {}]}}"#, env(""), env(r#", "box_free": true"#), env(r#", "box_free": true, "box_size": [0.1, 0.1, 0.1], "box_mass": 0.5"#));
+    std::fs::write(&input, text).unwrap();
+    let o = bin().args(["trace", "--input"]).arg(&input).arg("--output").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let z = |e: usize, k: usize| doc["envs"][e]["steps"][k]["links"]["box"]["pos"][2].as_f64().unwrap();
+    // 1 s: the fixed box hangs where it was put; the free ones fall and rest on the ground, on half
+    // their own height.
+    assert_eq!((z(0, 0), z(0, 100)), (0.2f32 as f64, 0.2f32 as f64));
+    assert!(z(1, 50) < z(1, 0) && (z(1, 100) - 0.03).abs() < 1e-3, "free box: {} -> {}", z(1, 0), z(1, 100));
+    assert!((z(2, 100) - 0.05).abs() < 1e-3, "larger free box ends at {}", z(2, 100));
+}
+
+#[test]
 fn bad_trace_input_names_the_field_and_writes_nothing() {
     let (inp, out) = (tmp("bad.json"), tmp("bad-out.json"));
     std::fs::write(&inp, r#"{"envs": [{"qpos": [0, 0, 0]}]}"#).unwrap();

@@ -2,15 +2,19 @@
 //! writes what a comparison with another simulator needs. The format is a public contract:
 //!
 //! ```text
-//!     IN  = {"envs": [{"qpos": [9], "qvel": [9]?, "box_pos": [3]?, "box_quat": [4]?, "ctrl": [[9], ...]?}, ...]}
+//!     IN  = {"envs": [{"qpos": [9], "qvel": [9]?, "box_pos": [3]?, "box_quat": [4]?, "box_free": bool?,
+//!                      "box_size": [3]?, "box_mass": kg?, "ctrl": [[9], ...]?}, ...]}
 //!     OUT = {"envs": [{"hand_jacobian": [[9] x 6, linear rows first],
 //!                      "steps": [{"qpos": [9], "qvel": [9],
 //!                                 "links": {"hand"|"left_finger"|"right_finger"|"box": {"pos": [3], "quat": [4]}}}]}]}
 //! ```
 //!
 //! `steps[0]` is the initial state, then one entry per control step. Extra keys are allowed in and out.
+//! The box is fixed unless `box_free` (then a free body on the ground; no contact with the arm yet);
+//! `box_size` (full extents, m) defaults to the config's, `box_mass` to its density times the volume.
 
 use crate::config::Config;
+use crate::model::gpu::FreeBox;
 use crate::sim::Sim;
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
@@ -28,11 +32,14 @@ pub struct Args {
 }
 
 const FORMAT: &str = "\
-IN  = {\"envs\": [{\"qpos\": [9], \"qvel\": [9]?, \"box_pos\": [3]?, \"box_quat\": [4]?, \"ctrl\": [[9], ...]?}, ...]}
+IN  = {\"envs\": [{\"qpos\": [9], \"qvel\": [9]?, \"box_pos\": [3]?, \"box_quat\": [4]?, \"box_free\": false?,
+                 \"box_size\": [3]?, \"box_mass\": kg?, \"ctrl\": [[9], ...]?}, ...]}
 OUT = {\"envs\": [{\"hand_jacobian\": [[9] x 6, linear rows first],
                  \"steps\": [{\"qpos\": [9], \"qvel\": [9], \"links\": {NAME: {\"pos\": [3], \"quat\": [4]}}}, ...]}, ...]}
-NAME: hand, left_finger, right_finger, box. steps[0] is the initial state, then one entry per ctrl row
-(the PD joint targets of one control step). Metres, radians, quaternions (w, x, y, z).";
+NAME: hand, left_finger, right_finger, box (its centre). steps[0] is the initial state, then one entry
+per ctrl row (the PD joint targets of one control step). The box is fixed unless box_free (a free body
+on the ground); box_size (full extents) defaults to the config's, box_mass to its density x volume.
+Metres, radians, kilograms, quaternions (w, x, y, z).";
 
 /// The box's pose when the input gives none: the centre of the reset distribution, lying face down.
 const BOX_POS: [f32; 3] = [0.4, 0.0, 0.025];
@@ -44,6 +51,9 @@ pub struct EnvIn {
     pub qvel: Vec<f32>,
     pub box_pos: [f32; 3],
     pub box_quat: [f32; 4],
+    pub box_free: bool,
+    pub box_size: Option<[f32; 3]>,
+    pub box_mass: Option<f32>,
     pub ctrl: Vec<Vec<f32>>,
 }
 
@@ -70,13 +80,26 @@ fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
     let state = sim.state(envs.len());
     state.set_qpos(sim.gpu, &cat(&|e| &e.qpos));
     state.set_qvel(sim.gpu, &cat(&|e| &e.qvel));
+    let pose: Vec<f32> = envs.iter().flat_map(|e| e.box_pos.into_iter().chain(e.box_quat)).collect();
+    sim.gpu.write(&state.box_pose, &pose);
+    let boxes: Vec<FreeBox> = envs
+        .iter()
+        .map(|e| {
+            let t = sim.free_box;
+            let size = e.box_size.unwrap_or(t.half.map(|h| 2.0 * h));
+            let density = t.mass / (8.0 * t.half.iter().product::<f32>());
+            FreeBox::solid(size, e.box_mass.unwrap_or(density * size.iter().product::<f32>()), t.friction, e.box_free)
+        })
+        .collect();
+    sim.gpu.write(&state.boxes, &boxes);
     sim.forward(&state);
-    let mut frames = vec![state.read(sim.gpu)?];
+    let read = || -> Result<(crate::sim::Frame, Vec<f32>)> { Ok((state.read(sim.gpu)?, sim.gpu.read(&state.box_pose)?)) };
+    let mut frames = vec![read()?];
     let n_steps = envs.iter().map(|e| e.ctrl.len()).max().unwrap_or(0);
     for k in 0..n_steps {
         state.set_ctrl(sim.gpu, &cat(&|e| e.ctrl.get(k).or(e.ctrl.last()).map_or(&e.qpos[..], |c| &c[..])));
         sim.step(&state);
-        frames.push(state.read(sim.gpu)?);
+        frames.push(read()?);
     }
 
     let out: Vec<Value> = envs
@@ -89,7 +112,7 @@ fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
             };
             let steps: Vec<Value> = frames[..=e.ctrl.len()]
                 .iter()
-                .map(|f| {
+                .map(|(f, box_pose)| {
                     json!({
                         "qpos": &f.qpos[i * nq..(i + 1) * nq],
                         "qvel": &f.qvel[i * nv..(i + 1) * nv],
@@ -97,12 +120,12 @@ fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
                             "hand": link(f, m.hand),
                             "left_finger": link(f, m.left_finger),
                             "right_finger": link(f, m.right_finger),
-                            "box": {"pos": e.box_pos, "quat": e.box_quat},
+                            "box": {"pos": &box_pose[i * 7..i * 7 + 3], "quat": &box_pose[i * 7 + 3..i * 7 + 7]},
                         },
                     })
                 })
                 .collect();
-            let jac = &frames[0].hand_jacobian[i * 6 * nv..(i + 1) * 6 * nv];
+            let jac = &frames[0].0.hand_jacobian[i * 6 * nv..(i + 1) * 6 * nv];
             json!({ "hand_jacobian": jac.chunks(nv).collect::<Vec<_>>(), "steps": steps })
         })
         .collect();
@@ -148,7 +171,31 @@ pub fn parse(text: &str, nq: usize, nv: usize) -> Result<Vec<EnvIn>> {
                     .collect::<Result<_>>()?,
                 None => Vec::new(),
             };
-            Ok(EnvIn { qpos, qvel, box_pos, box_quat: box_quat.map(|x| x / n), ctrl })
+            let box_free = match field("box_free") {
+                Some(v) => v.as_bool().with_context(|| format!("`{}` must be true or false", name("box_free")))?,
+                None => false,
+            };
+            let box_size = match field("box_size") {
+                Some(v) => {
+                    let s: [f32; 3] = numbers(v, 3, &name("box_size"))?.try_into().unwrap();
+                    if !s.iter().all(|&x| x > 0.0) {
+                        bail!("`{}` must be three positive extents (m)", name("box_size"));
+                    }
+                    Some(s)
+                }
+                None => None,
+            };
+            let box_mass = match field("box_mass") {
+                Some(v) => {
+                    let m = v.as_f64().with_context(|| format!("`{}` is not a number", name("box_mass")))? as f32;
+                    if !(m > 0.0 && m.is_finite()) {
+                        bail!("`{}` must be a positive mass (kg)", name("box_mass"));
+                    }
+                    Some(m)
+                }
+                None => None,
+            };
+            Ok(EnvIn { qpos, qvel, box_pos, box_quat: box_quat.map(|x| x / n), box_free, box_size, box_mass, ctrl })
         })
         .collect()
 }
@@ -184,6 +231,7 @@ mod tests {
         assert_eq!(e.qvel, vec![0.0; 9]);
         assert_eq!(e.box_pos, BOX_POS);
         assert_eq!(e.box_quat, BOX_QUAT);
+        assert_eq!((e.box_free, e.box_size, e.box_mass), (false, None, None));
         assert!(e.ctrl.is_empty());
     }
 
@@ -196,5 +244,8 @@ mod tests {
         assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}}}, {{"qpos": {q}, "box_pos": [1, "a", 2]}}]}}"#)).contains("`envs[1].box_pos[1]` is not a number"));
         assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "ctrl": [{q}, [1]]}}]}}"#)).contains("`envs[0].ctrl[1]` has 1 numbers"));
         assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "qvel": [1e39,0,0,0,0,0,0,0,0]}}]}}"#)).contains("`envs[0].qvel[0]` is not finite"));
+        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_free": 1}}]}}"#)).contains("`envs[0].box_free` must be true or false"));
+        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_size": [0.1, 0, 0.1]}}]}}"#)).contains("`envs[0].box_size` must be three positive"));
+        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_mass": -1}}]}}"#)).contains("`envs[0].box_mass` must be a positive mass"));
     }
 }
