@@ -22,6 +22,7 @@
 // | 13      | final_sum  | (n_env)       | reward sum of the episode that ended, else 0     |          |
 // | 14      | final_len  | (n_env)       | its length in steps, else 0                      | steps    |
 // | 15      | nonfinite  | (1) atomic    | environments reset for non-finite state, total   |          |
+// | 16      | box_vel    | (n_env, 6)    | box velocity (out at reset: 0; used when free)   | m/s, rad/s |
 
 //!include shared/tree.wgsl
 //!include shared/rng.wgsl
@@ -41,6 +42,7 @@
 @group(0) @binding(13) var<storage, read_write> final_sum: array<f32>;
 @group(0) @binding(14) var<storage, read_write> final_len: array<f32>;
 @group(0) @binding(15) var<storage, read_write> nonfinite: array<atomic<u32>>;
+@group(0) @binding(16) var<storage, read_write> box_vel: array<f32>;
 
 // Inf and NaN have all exponent bits set; a bit test survives fast-math compilers.
 fn finite(x: f32) -> bool {
@@ -120,6 +122,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         for (var i = 0u; i < nv; i++) {
             qvel[env * dims.nv + i] = 0.0;
+        }
+        for (var k = 0u; k < 6u; k++) {
+            box_vel[env * 6u + k] = 0.0;
         }
         let c = ep.resets * DRAWS_PER_RESET;
         let u = vec4<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u), 0.0, rand01(opt.seed, env, c + 2u));

@@ -45,6 +45,9 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     gpu.write(&s.qvel, &qvel);
     gpu.write(&s.box_pose, &box_pose);
     gpu.write(&e.episode, &episode);
+    // a moving box (as when it is free): reset stops it
+    let mut box_vel: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    gpu.write(&s.box_vel, &box_vel);
     let mut ctrl: Vec<f32> = read(&e, &s.ctrl);
     for h in [&e.obs, &e.reward, &e.done, &e.time_out, &e.final_sum, &e.final_len] {
         let len = read(&e, h).len();
@@ -74,6 +77,7 @@ fn task_stage_matches_cpu_twin_on_random_states() {
             final_sum: &mut fsum,
             final_len: &mut flen,
             nonfinite: &mut nonfinite,
+            box_vel: &mut box_vel,
         },
     );
     assert_eq!(e.nonfinite_count().unwrap(), 3);
@@ -96,6 +100,8 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     close("qvel", &read(&e, &s.qvel), &qvel, 0.0);
     close("ctrl", &read(&e, &s.ctrl), &ctrl, 0.0);
     close("box_pose", &read(&e, &s.box_pose), &box_pose, 1e-6);
+    close("box_vel", &read(&e, &s.box_vel), &box_vel, 0.0);
+    assert!((0..n).all(|i| (done[i] == 1.0) == box_vel[i * 6..i * 6 + 6].iter().all(|&v| v == 0.0)), "reset zeroes exactly the ended episodes' box velocities");
     for i in [10, 20, 30] {
         assert_eq!((done[i], tout[i], reward[i]), (1.0, 0.0, 0.0), "non-finite env {i}");
     }

@@ -20,6 +20,7 @@ pub struct Buffers<'a> {
     pub final_sum: &'a mut [f32],
     pub final_len: &'a mut [f32],
     pub nonfinite: &'a mut u32,
+    pub box_vel: &'a mut [f32],
 }
 
 fn keypoint(opt: &TaskOpt, k: usize) -> V3 {
@@ -78,6 +79,7 @@ pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Bu
             b.qpos[env * nq..][..nq].copy_from_slice(home);
             b.ctrl[env * nv..][..nv].copy_from_slice(home);
             b.qvel[env * nv..][..nv].fill(0.0);
+            b.box_vel[env * 6..][..6].fill(0.0);
             let c = ep.resets * DRAWS_PER_RESET;
             let env_u = env as u32;
             let u = [rand01(opt.seed, env_u, c), rand01(opt.seed, env_u, c + 1), 0.0, rand01(opt.seed, env_u, c + 2)];

@@ -109,6 +109,7 @@ impl GraspEnv {
                 &self.final_sum,
                 &self.final_len,
                 &self.nonfinite,
+                &s.box_vel,
             ],
         );
     }
