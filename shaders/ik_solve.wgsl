@@ -13,6 +13,7 @@
 // | 5       | goal      | (n_env, 7)    | hand position + quaternion (in)          | m, wxyz  |
 // | 6       | solution  | (n_env, nq)   | joint positions reached (out)            | rad, m   |
 // | 7       | converged | (n_env)       | 1 if within tolerance, else 0 (out)      |          |
+// | 8       | ctrl      | (n_env, nv)   | PD targets: the solution, fingers at opt.gripper (out) | rad, m |
 
 //!include shared/dls.wgsl
 
@@ -22,6 +23,7 @@
 @group(0) @binding(5) var<storage, read_write> goal: array<f32>;
 @group(0) @binding(6) var<storage, read_write> solution: array<f32>;
 @group(0) @binding(7) var<storage, read_write> converged: array<f32>;
+@group(0) @binding(8) var<storage, read_write> ctrl: array<f32>;
 
 // Largest hand motion asked of one iteration: keeps the linearisation honest far from the target.
 const MAX_STEP_POS: f32 = 0.1;
@@ -82,6 +84,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var i = 0u; i < nv; i++) {
         solution[env * dims.nq + i] = q[i];
+        ctrl[env * dims.nv + i] = select(q[i], opt.gripper, i == opt.finger0 || i == opt.finger1);
     }
     converged[env] = ok;
 }

@@ -129,8 +129,12 @@ fn full_solve_matches_cpu_twin() {
     let m = &sim.model;
     let n = 1000;
     let (goal, _, ok) = solve_random_poses(&sim, n);
-    let (mut want, mut want_ok) = (vec![0.0; n * m.nq], vec![0.0; n]);
-    cpu::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &home().repeat(n), &goal, &mut want, &mut want_ok);
+    let (mut want, mut want_ok, mut want_ctrl) = (vec![0.0; n * m.nq], vec![0.0; n], vec![0.0; n * m.nv]);
+    cpu::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &home().repeat(n), &goal, &mut want, &mut want_ok, &mut want_ctrl);
+    for (i, c) in want_ctrl.chunks(m.nv).enumerate() {
+        assert_eq!((c[7], c[8]), (sim.ik_opt.gripper, sim.ik_opt.gripper), "env {i}: the twin's fingers");
+        assert_eq!(&c[..7], &want[i * m.nq..][..7], "env {i}: the twin's arm targets are its solution");
+    }
     // Iterating amplifies rounding differences, and the arm is redundant (7 joints for 6 pose
     // numbers): solutions drift apart along the null space, and a solve stuck at a limit or a
     // singularity wanders chaotically. What must agree is the verdict; that a converged solution
@@ -139,4 +143,61 @@ fn full_solve_matches_cpu_twin() {
     let reached = want_ok.iter().filter(|&&v| v == 1.0).count();
     eprintln!("full IK, GPU vs twin: verdicts differ in {verdicts} of {n} environments (twin reached {reached})");
     assert!(verdicts <= n / 100, "verdicts differ in {verdicts} of {n} environments");
+}
+
+/// The hand pointing down (its z along -z), turned by `yaw` about the vertical.
+fn down(yaw: f32) -> [f32; 4] {
+    cpu::math::quat_mul(cpu::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
+}
+
+#[test]
+fn scripted_reach_follows_a_descent_close_and_lift() {
+    let sim = sim();
+    let (m, gpu) = (&sim.model, sim.gpu);
+    let n = 64;
+    let mut rng = Rng(12);
+    // Per environment: a place over the reset area and a yaw; the hand starts 0.15 m above it.
+    let spots: Vec<([f32; 3], f32)> = (0..n).map(|_| ([rng.uniform(0.3, 0.6), rng.uniform(-0.2, 0.2), 0.3], rng.uniform(-0.7, 0.7))).collect();
+    let goal_at = |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], p[2] + dz].into_iter().chain(down(*yaw))).collect() };
+    let s = sim.state(n);
+    s.set_qpos(gpu, &home().repeat(n));
+    gpu.write(&s.ik_goal, &goal_at(0.0));
+    sim.reach(&s, false);
+    let start: Vec<f32> = gpu.read(&s.ik_solution).unwrap();
+    assert!(gpu.read::<f32>(&s.ik_converged).unwrap().iter().all(|&c| c == 1.0), "every start pose is reachable");
+    s.set_qpos(gpu, &start);
+    // Descend 0.15 m in 1 s, close for 1 s, lift 0.3 m in 1 s: one IK target per control step.
+    let phases: [(f32, f32, bool); 3] = [(0.0, -0.15, false), (-0.15, -0.15, true), (-0.15, 0.15, true)];
+    for (k, (from, to, closed)) in phases.into_iter().enumerate() {
+        for step in 1..=100 {
+            gpu.write(&s.ik_goal, &goal_at(from + (to - from) * step as f32 / 100.0));
+            sim.reach(&s, closed);
+            sim.physics(&s);
+        }
+        sim.forward(&s);
+        let f = s.read(gpu).unwrap();
+        let ctrl: Vec<f32> = gpu.read(&s.ctrl).unwrap();
+        let goal = goal_at(to);
+        let converged = gpu.read::<f32>(&s.ik_converged).unwrap().iter().filter(|&&c| c == 1.0).count();
+        let (mut worst_p, mut worst_r, mut worst_finger, mut mean_p) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for i in 0..n {
+            let o = (i * m.n_body() + m.hand) * 3;
+            let r = (i * m.n_body() + m.hand) * 4;
+            let g = &goal[i * 7..][..7];
+            let e = norm([g[0] - f.xpos[o], g[1] - f.xpos[o + 1], g[2] - f.xpos[o + 2]]);
+            worst_p = worst_p.max(e);
+            mean_p += e / n as f32;
+            worst_r = worst_r.max(norm(rotation_error([g[3], g[4], g[5], g[6]], [f.xquat[r], f.xquat[r + 1], f.xquat[r + 2], f.xquat[r + 3]])));
+            let want = if closed { 0.0 } else { 0.04 };
+            assert_eq!((ctrl[i * m.nv + 7], ctrl[i * m.nv + 8]), (want, want), "env {i}: gripper targets");
+            worst_finger = worst_finger.max((f.qpos[i * m.nq + 7] - want).abs().max((f.qpos[i * m.nq + 8] - want).abs()));
+        }
+        println!("phase {k}: IK converged in {converged} of {n}; hand error mean {mean_p:.2e} m, worst {worst_p:.2e} m, {worst_r:.2e} rad; fingers within {worst_finger:.2e} m of their target");
+        // The PD trails a target moving at speed v by v kv/kp (0.1 s for the arm joints), and
+        // gravity makes the hand sag by a few mm under kp = 4500 (the same in MuJoCo with these gains).
+        let speed = (to - from).abs() / 1.0;
+        let lag = speed * sim.model.dofs[0].kv / sim.model.dofs[0].kp;
+        assert!(worst_p < lag + 0.01 && worst_r < 0.02, "phase {k}: {worst_p} m (lag {lag} m), {worst_r} rad");
+        assert!(worst_finger < 2e-3, "phase {k}: fingers {worst_finger} m from target");
+    }
 }

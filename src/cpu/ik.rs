@@ -82,8 +82,10 @@ fn clamp_len(v: V3, m: f32) -> V3 {
     if l > m { v.map(|x| x * (m / l)) } else { v }
 }
 
-/// ik_solve.wgsl: start qpos (n_env, nv), goal (n_env, 7) -> solution (n_env, nv), converged (n_env).
-pub fn ik_solve(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &[f32], goal: &[f32], solution: &mut [f32], converged: &mut [f32]) {
+/// ik_solve.wgsl: start qpos (n_env, nv), goal (n_env, 7) -> solution (n_env, nv), converged (n_env),
+/// ctrl (n_env, nv): the solution with the fingers at opt.gripper.
+#[allow(clippy::too_many_arguments)] // the shader's bindings, in order
+pub fn ik_solve(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &[f32], goal: &[f32], solution: &mut [f32], converged: &mut [f32], ctrl: &mut [f32]) {
     let nv = dofs.len();
     let mut t = Tree::new(bodies, nv);
     let mut dq = vec![0.0; nv];
@@ -113,6 +115,9 @@ pub fn ik_solve(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &
             }
         }
         solution[env * nv..][..nv].copy_from_slice(&t.q);
+        for (i, c) in ctrl[env * nv..][..nv].iter_mut().enumerate() {
+            *c = if i == opt.finger0 as usize || i == opt.finger1 as usize { opt.gripper } else { t.q[i] };
+        }
         converged[env] = ok;
     }
 }

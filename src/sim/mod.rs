@@ -34,6 +34,8 @@ pub struct Sim {
     dofs: Handle,
     opt_buf: Handle,
     ik_opt_buf: Handle,
+    /// IkOpt with the gripper at control.gripper_closed (the scripted close and lift).
+    ik_closed_buf: Handle,
 }
 
 impl Sim {
@@ -61,6 +63,7 @@ impl Sim {
             dofs: gpu.upload(&model.dofs),
             opt_buf: gpu.upload(&[opt]),
             ik_opt_buf: gpu.upload(&[ik_opt]),
+            ik_closed_buf: gpu.upload(&[IkOpt { gripper: cfg.control.gripper_closed, ..ik_opt }]),
             model,
             opt,
             ik_opt,
