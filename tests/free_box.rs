@@ -51,7 +51,7 @@ fn gpu_substep_matches_cpu_twin_on_random_states() {
     let mut pose = Vec::new();
     let mut vel = Vec::new();
     for _ in 0..n {
-        let q = cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)]);
+        let q = common::random_quat(&mut rng);
         // centres from just inside the ground to well above it: some boxes penetrate, some touch, some fly
         pose.extend([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(0.0, 0.08), q[0], q[1], q[2], q[3]]);
         vel.extend((0..6).map(|i| rng.uniform(-1.0, 1.0) * if i < 3 { 0.5 } else { 4.0 }));
@@ -129,7 +129,7 @@ fn a_tossed_box_never_gains_energy() {
     let mut pose = Vec::new();
     let mut vel = Vec::new();
     for _ in 0..n {
-        let q = cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)]);
+        let q = common::random_quat(&mut rng);
         pose.extend([0.4, 0.0, rng.uniform(0.08, 0.3), q[0], q[1], q[2], q[3]]);
         vel.extend([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 2.0), rng.uniform(-8.0, 8.0), rng.uniform(-8.0, 8.0), rng.uniform(-8.0, 8.0)]);
     }

@@ -58,7 +58,7 @@ impl Scene {
 fn random_boxes(n: usize, rng: &mut Rng) -> Vec<f32> {
     (0..n)
         .flat_map(|_| {
-            let q = cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)]);
+            let q = common::random_quat(rng);
             [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), rng.uniform(0.02, 0.3), q[0], q[1], q[2], q[3]]
         })
         .collect()

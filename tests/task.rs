@@ -33,7 +33,7 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     let mut qvel: Vec<f32> = (0..n * m.nv).map(|_| rng.uniform(-1.0, 1.0)).collect();
     let mut box_pose: Vec<f32> = (0..n)
         .flat_map(|_| {
-            let q = cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)]);
+            let q = common::random_quat(&mut rng);
             [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), 0.025, q[0], q[1], q[2], q[3]]
         })
         .collect();

@@ -96,9 +96,13 @@ impl Renderer {
     /// Views of `n_env` environments, `per_view` of them in each view, through each of `cams` (all
     /// one size); `max_views` caps the views of one launch (`None`: as many as the device binds).
     pub fn views(&self, cams: &[CameraConfig], n_env: usize, per_view: usize, max_views: Option<usize>) -> Result<Views> {
-        let (w, h) = (cams[0].width, cams[0].height);
+        let Some(first) = cams.first() else { bail!("no camera to render through") };
+        let (w, h) = (first.width, first.height);
         if n_env == 0 || per_view == 0 {
             bail!("nothing to render: {n_env} environments, {per_view} per view");
+        }
+        if cams.iter().any(|c| (c.width, c.height) != (w, h)) {
+            bail!("the cameras of one view set must share one image size");
         }
         let n_view = n_env.div_ceil(per_view) * cams.len();
         let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));

@@ -22,6 +22,11 @@ impl Rng {
     }
 }
 
+/// A uniformly random unit quaternion (w, x, y, z) (normalised 4-vector from the unit cube).
+pub fn random_quat(rng: &mut Rng) -> [f32; 4] {
+    grasp_gpu::cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)])
+}
+
 pub fn model() -> Model {
     Model::load(&Config::default()).expect("the default robot loads")
 }
