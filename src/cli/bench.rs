@@ -93,6 +93,7 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
         ("actions", ms(&mut || drop(sim.gpu.handle(random_actions())))?),
         ("ik", ms(&mut || sim.ik_step(state, &action))?),
         ("dynamics", ms(&mut || sim.dynamics(state))?),
+        ("free_box", ms(&mut || sim.free_box(state))?),
         ("task", ms(&mut || env.task(crate::task::gpu::MODE_STEP))?),
     ];
     let adapter = &sim.gpu.adapter;
@@ -106,7 +107,7 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
     } else {
         println!("grasp env on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
         let list: Vec<String> = stages.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
-        println!("ms per call (dynamics runs {} times a step): {}", sim.substeps, list.join(", "));
+        println!("ms per call (dynamics and free_box run {} times a step): {}", sim.substeps, list.join(", "));
     }
     Ok(())
 }
