@@ -163,6 +163,8 @@ impl Renderer {
 
     /// Renders every view of `v` from the poses in `s`, into its images.
     pub fn render(&self, s: &State, v: &Views) {
+        let shown = v.launches.first().map_or(0, |l| l.opt.n_env as usize);
+        assert!(shown <= s.n_env, "views of {shown} environments, but the state holds {}", s.n_env);
         for l in &v.launches {
             self.gpu.launch_groups("raster", l.groups, &[&l.opt_buf, &v.cams_buf, &self.tris_buf, &s.xpos, &s.xquat, &s.box_pose, &l.image]);
         }

@@ -38,10 +38,13 @@ struct Episodes {
     terms: Vec<(&'static str, Tensor<1>)>,
 }
 
-/// A copy the environment's next step cannot overwrite (its tensors view its own buffers): moving
-/// to another device copies already; on the same device an op makes the copy.
+/// A copy the environment's next step cannot overwrite (its tensors view its own buffers), made by
+/// an op on the networks' device. Moving to another device copies already, but the op's fresh
+/// buffer is kept on purpose: without it the default teacher run rounds differently from the first
+/// iterations on (to_device's host buffer versus flex's own) and, the recipe being chaotic, went
+/// from 0.85 to a collapse (0.43 at iteration 80, 0.15 at 114). See the issue 7 note.
 fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
-    if t.device() == *device { t.mul_scalar(1.0) } else { t.to_device(device) }
+    t.to_device(device).mul_scalar(1.0)
 }
 
 impl<E: VecEnv> Runner<E> {
