@@ -27,17 +27,13 @@ const ITERS: u32 = 16u;
 const MARGIN: f32 = 0.002;
 const RECOVERY: f32 = 0.2;
 
-fn conj(q: vec4<f32>) -> vec4<f32> {
-    return vec4<f32>(q.x, -q.yzw);
-}
-
 // Inertia (world frame) times x, and its inverse times x, for orientation q.
 fn inertia_mul(q: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
-    return quat_rotate(q, inertia * quat_rotate(conj(q), x));
+    return quat_rotate(q, inertia * quat_rotate(quat_conj(q), x));
 }
 
 fn inertia_solve(q: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
-    return quat_rotate(q, quat_rotate(conj(q), x) / inertia);
+    return quat_rotate(q, quat_rotate(quat_conj(q), x) / inertia);
 }
 
 @compute @workgroup_size(64)

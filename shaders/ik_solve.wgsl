@@ -31,7 +31,7 @@ const MAX_STEP_ROT: f32 = 0.5;
 
 // Rotation vector (axis * angle, world) that turns `cur` into `want`.
 fn rotation_error(want: vec4<f32>, cur: vec4<f32>) -> vec3<f32> {
-    var e = quat_mul(want, vec4<f32>(cur.x, -cur.yzw));
+    var e = quat_mul(want, quat_conj(cur));
     if e.x < 0.0 {
         e = -e;
     }

@@ -6,6 +6,7 @@ mod common;
 use common::{Rng, random_qpos};
 use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
+use grasp_gpu::render::gpu::Camera;
 use grasp_gpu::render::{Renderer, Views, camera};
 use grasp_gpu::sim::{Sim, State};
 
@@ -112,6 +113,13 @@ fn launches_split_to_fit_a_binding_give_the_same_image() {
     assert_eq!(tensors.iter().map(|t| t.dims()).collect::<Vec<_>>(), split.launches.iter().map(|l| l.shape).collect::<Vec<_>>());
 }
 
+/// Where the pinhole camera puts world point p, in pixel coordinates (pixel centres at k + 0.5).
+fn project(cam: &Camera, p: [f32; 3]) -> [f32; 2] {
+    let d = cpu::math::sub(p, cam.pos);
+    let z = cpu::math::dot(d, cam.fwd);
+    [cam.cx + cam.fx * cpu::math::dot(d, cam.right) / z, cam.cy - cam.fy * cpu::math::dot(d, cam.up) / z]
+}
+
 /// Pixels of a view (3, H, W) that are the box's red, and their centroid (pixel-centre coordinates).
 fn red(view: &[f32], w: usize, h: usize) -> (usize, [f64; 2]) {
     let plane = w * h;
@@ -156,9 +164,7 @@ fn the_box_centre_projects_where_the_pinhole_model_puts_it_and_shrinks_with_dist
         for i in 0..n {
             let view = &img[(i * ch + 3 * c) * h * w..][..3 * h * w];
             let (count, centroid) = red(view, w, h);
-            let d = cpu::math::sub([xs[i], ys[i], 0.025], cam.pos);
-            let z = cpu::math::dot(d, cam.fwd);
-            let predicted = [cam.cx + cam.fx * cpu::math::dot(d, cam.right) / z, cam.cy - cam.fy * cpu::math::dot(d, cam.up) / z];
+            let predicted = project(&cam, [xs[i], ys[i], 0.025]);
             let err = ((centroid[0] - predicted[0] as f64).powi(2) + (centroid[1] - predicted[1] as f64).powi(2)).sqrt();
             println!("camera {c}, box at ({}, {}): {count} px, centroid {centroid:?}, pinhole {predicted:?}, error {err:.2} px", xs[i], ys[i]);
             assert!(count > 0 && err < 1.0, "camera {c} env {i}: {count} red pixels, error {err} px");
@@ -197,9 +203,7 @@ fn a_link_in_front_of_the_box_hides_it() {
     cpu::raster::raster(&v.launches[0].opt, &v.cams, &alone, &f.xpos, &f.xquat, &box_pose, &mut bare);
     let [_, ch, h, w] = v.shape;
     let pixel = |img: &[f32], env: usize, p: [f32; 3]| {
-        let d = cpu::math::sub(p, cam.pos);
-        let z = cpu::math::dot(d, cam.fwd);
-        let (x, y) = ((cam.cx + cam.fx * cpu::math::dot(d, cam.right) / z) as usize, (cam.cy - cam.fy * cpu::math::dot(d, cam.up) / z) as usize);
+        let [x, y] = project(&cam, p).map(|c| c as usize);
         let base = env * ch * h * w + y * w + x;
         [img[base], img[base + h * w], img[base + 2 * h * w]]
     };

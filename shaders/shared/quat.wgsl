@@ -24,6 +24,11 @@ fn quat_axis_angle(axis: vec3<f32>, angle: f32) -> vec4<f32> {
     return vec4<f32>(cos(h), axis * s);
 }
 
+// The inverse rotation of a unit quaternion.
+fn quat_conj(q: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(q.x, -q.yzw);
+}
+
 fn quat_normalize(q: vec4<f32>) -> vec4<f32> {
     return q / sqrt(dot(q, q));
 }

@@ -11,7 +11,6 @@
 
 use crate::config::Config;
 use crate::cpu;
-use crate::render::Renderer;
 use crate::rl::env::VecEnv;
 use crate::sim::Sim;
 use crate::task::grasp::GraspEnv;
@@ -113,10 +112,7 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
 }
 
 fn render(cfg: &Config, args: &Args) -> Result<()> {
-    let env = GraspEnv::new(cfg, args.envs)?;
-    env.reset_all(false);
-    env.sim.forward(&env.state);
-    let renderer = Renderer::new(&env.sim, cfg)?;
+    let (env, renderer) = super::render::reset_scene(cfg, args.envs)?;
     let views = renderer.student(args.envs)?;
     let seconds = timed(env.sim.gpu, args.warmup, args.steps, || renderer.render(&env.state, &views))?;
     let frames = args.envs * args.steps;

@@ -31,14 +31,20 @@ fn camera_name(c: usize) -> String {
     }
 }
 
+/// `n` grasp environments just reset (random box placements), link poses refreshed, and a renderer.
+pub(super) fn reset_scene(cfg: &Config, n: usize) -> Result<(GraspEnv, Renderer)> {
+    let env = GraspEnv::new(cfg, n)?;
+    env.reset_all(false);
+    env.sim.forward(&env.state);
+    let renderer = Renderer::new(&env.sim, cfg)?;
+    Ok((env, renderer))
+}
+
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     if args.envs == 0 || args.scale == 0 || args.scale > 64 {
         bail!("--envs must be at least 1 and --scale in 1..=64");
     }
-    let env = GraspEnv::new(cfg, args.envs)?;
-    env.reset_all(false);
-    env.sim.forward(&env.state);
-    let renderer = Renderer::new(&env.sim, cfg)?;
+    let (env, renderer) = reset_scene(cfg, args.envs)?;
     let (student, scene) = (renderer.student(args.envs)?, renderer.scene(args.envs)?);
     renderer.render(&env.state, &student);
     renderer.render(&env.state, &scene);

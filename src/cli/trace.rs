@@ -13,7 +13,7 @@
 //! The box is fixed unless `box_free` (then a free body on the ground; no contact with the arm yet);
 //! `box_size` (full extents, m) defaults to the config's, `box_mass` to its density times the volume.
 
-use crate::config::Config;
+use crate::config::{Config, TaskConfig};
 use crate::model::gpu::FreeBox;
 use crate::sim::Sim;
 use anyhow::{Context, Result, bail};
@@ -62,7 +62,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let sim = Sim::new(cfg)?;
     let (nq, nv) = (sim.model.nq, sim.model.nv);
     let envs = parse(&text, nq, nv).with_context(|| format!("invalid trace input {}", args.input.display())).map_err(crate::config::InputError::wrap)?;
-    let out = trace(&sim, &envs)?;
+    let out = trace(&sim, &cfg.task, &envs)?;
     let tmp = args.output.with_extension("json.partial");
     std::fs::write(&tmp, serde_json::to_string(&out)?).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, &args.output).with_context(|| format!("cannot write {}", args.output.display()))?;
@@ -73,7 +73,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
 /// Runs every environment at once on the GPU: the initial state, then one control step per `ctrl` row.
 /// An environment whose `ctrl` ends early holds its last targets while the others go on; its
 /// `steps` stop at its own length.
-fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
+fn trace(sim: &Sim, task: &TaskConfig, envs: &[EnvIn]) -> Result<Value> {
     let m = &sim.model;
     let (nb, nq, nv) = (m.n_body(), m.nq, m.nv);
     let cat = |f: &dyn Fn(&EnvIn) -> &[f32]| envs.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
@@ -85,10 +85,9 @@ fn trace(sim: &Sim, envs: &[EnvIn]) -> Result<Value> {
     let boxes: Vec<FreeBox> = envs
         .iter()
         .map(|e| {
-            let t = sim.free_box;
-            let size = e.box_size.unwrap_or(t.half.map(|h| 2.0 * h));
-            let density = t.mass / (8.0 * t.half.iter().product::<f32>());
-            FreeBox::solid(size, e.box_mass.unwrap_or(density * size.iter().product::<f32>()), t.friction, e.box_free)
+            let size = e.box_size.unwrap_or(task.box_size);
+            let mass = e.box_mass.unwrap_or(task.box_density * size.iter().product::<f32>());
+            FreeBox::solid(size, mass, task.box_friction, e.box_free)
         })
         .collect();
     sim.gpu.write(&state.boxes, &boxes);

@@ -1,15 +1,11 @@
 //! Twin of shaders/free_box.wgsl: one substep of a free box against the ground, same formulas.
 
-use super::math::{V3, Q, add, cross, dot, quat_mul, quat_normalize, quat_rotate, scale};
+use super::math::{V3, Q, add, cross, dot, quat_conj, quat_mul, quat_normalize, quat_rotate, scale};
 use crate::model::gpu::{FreeBox, Opt};
 
 const ITERS: usize = 16;
 const MARGIN: f32 = 0.002;
 const RECOVERY: f32 = 0.2;
-
-fn conj(q: Q) -> Q {
-    [q[0], -q[1], -q[2], -q[3]]
-}
 
 fn mul3(a: V3, b: V3) -> V3 {
     [a[0] * b[0], a[1] * b[1], a[2] * b[2]]
@@ -21,11 +17,11 @@ fn div3(a: V3, b: V3) -> V3 {
 
 /// World-frame inertia times x, for orientation q.
 pub fn inertia_mul(q: Q, inertia: V3, x: V3) -> V3 {
-    quat_rotate(q, mul3(inertia, quat_rotate(conj(q), x)))
+    quat_rotate(q, mul3(inertia, quat_rotate(quat_conj(q), x)))
 }
 
 fn inertia_solve(q: Q, inertia: V3, x: V3) -> V3 {
-    quat_rotate(q, div3(quat_rotate(conj(q), x), inertia))
+    quat_rotate(q, div3(quat_rotate(quat_conj(q), x), inertia))
 }
 
 /// Steps every free box of `boxes` once: `pose` (n, 7) and `vel` (n, 6) in place.

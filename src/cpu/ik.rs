@@ -1,7 +1,7 @@
 //! Twins of shaders/shared/dls.wgsl, shaders/ik.wgsl and shaders/ik_solve.wgsl.
 
 use super::linalg::{chol_factor, chol_solve};
-use super::math::{V3, dot, quat_mul, quat_normalize};
+use super::math::{V3, dot, quat_conj, quat_mul, quat_normalize};
 use super::tree::Tree;
 use crate::model::gpu::{Body, Dof, IkOpt};
 
@@ -61,7 +61,7 @@ pub fn ik_step(bodies: &[Body], nv: usize, hand: usize, opt: &IkOpt, qpos: &[f32
 
 /// Rotation vector (axis * angle, world) that turns `cur` into `want`.
 pub fn rotation_error(want: [f32; 4], cur: [f32; 4]) -> V3 {
-    let mut e = quat_mul(want, [cur[0], -cur[1], -cur[2], -cur[3]]);
+    let mut e = quat_mul(want, quat_conj(cur));
     if e[0] < 0.0 {
         e = e.map(|x| -x);
     }

@@ -43,6 +43,10 @@ pub fn quat_axis_angle(axis: V3, angle: f32) -> Q {
     [c, axis[0] * s, axis[1] * s, axis[2] * s]
 }
 
+pub fn quat_conj(q: Q) -> Q {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
 pub fn quat_normalize(q: Q) -> Q {
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     q.map(|x| x / n)
@@ -56,7 +60,7 @@ mod tests {
     fn rotate_agrees_with_sandwich_product() {
         let q = quat_normalize([0.3, -0.5, 0.7, 0.2]);
         let v = [0.4, -1.2, 2.0];
-        let conj = [q[0], -q[1], -q[2], -q[3]];
+        let conj = quat_conj(q);
         let p = quat_mul(quat_mul(q, [0.0, v[0], v[1], v[2]]), conj);
         let r = quat_rotate(q, v);
         for k in 0..3 {

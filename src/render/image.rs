@@ -15,12 +15,13 @@ pub fn write_png(path: &Path, planar: &[f32], width: usize, height: usize, scale
             rgb.extend((0..3).map(|c| (planar[c * plane + j].clamp(0.0, 1.0) * 255.0).round() as u8));
         }
     }
-    let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header().with_context(|| format!("cannot write {}", path.display()))?;
-    writer.write_image_data(&rgb).with_context(|| format!("cannot write {}", path.display()))?;
-    writer.finish().with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let write = || -> Result<()> {
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(std::fs::File::create(path)?), w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header()?;
+        writer.write_image_data(&rgb)?;
+        Ok(writer.finish()?)
+    };
+    write().with_context(|| format!("cannot write {}", path.display()))
 }

@@ -55,12 +55,8 @@ pub struct Launch {
 
 /// Pinhole camera of a checked config: orthonormal basis, focal length in pixels, principal point.
 pub fn camera(c: &CameraConfig) -> Camera {
-    let sub = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    let cross = |a: [f32; 3], b: [f32; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-    let unit = |a: [f32; 3]| {
-        let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-        a.map(|x| x / n)
-    };
+    use crate::cpu::math::{cross, dot, sub};
+    let unit = |a: [f32; 3]| a.map(|x| x / dot(a, a).sqrt());
     let fwd = unit(sub(c.look_at, c.pos));
     let right = unit(cross(fwd, c.up));
     let up = cross(right, fwd);
