@@ -32,16 +32,17 @@ fn physics(c: &mut Criterion) {
         });
     }
     let n = 256;
-    let (mut q, ctrl) = inputs(n);
+    let (q, ctrl) = inputs(n);
     let m = &sim.model;
-    let mut v = vec![0.0; q.len()];
-    let (mut qm, mut bias) = (vec![0.0; n * m.nv * m.nv], vec![0.0; n * m.nv]);
+    let mut p = cpu::physics::Physics::new(m, sim.free_box, n);
+    p.qpos = q;
+    p.ctrl = ctrl;
+    let geoms = m.moving_collision_geoms();
     g.throughput(Throughput::Elements(n as u64));
-    g.bench_function(BenchmarkId::new("cpu_twin_dynamics", n), |b| {
+    g.bench_function(BenchmarkId::new("cpu_twin_physics", n), |b| {
         b.iter(|| {
             for _ in 0..sim.substeps {
-                let out = cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias };
-                cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &mut q, &mut v, &ctrl, out);
+                p.substep(m, &geoms, &sim.opt);
             }
         })
     });

@@ -1,8 +1,9 @@
-// One physics substep of the articulated arm, one thread per environment (no contacts yet):
-// kinematics, mass matrix (composite rigid bodies, with armature), bias forces (gravity, Coriolis and centrifugal, by
-// recursive Newton-Euler), PD actuators with force limits, joint damping, then MuJoCo's implicitfast
-// step: (M + h (damping + kv of unsaturated actuators)) qacc = f, qvel += h qacc, then joint limits,
-// then qpos += h qvel.
+// The smooth dynamics of one physics substep of the articulated arm, one thread per environment:
+// kinematics, mass matrix (composite rigid bodies, with armature), bias forces (gravity, Coriolis and
+// centrifugal, by recursive Newton-Euler), PD actuators with force limits, joint damping, then
+// MuJoCo's implicitfast velocity: (M + h (damping + kv of unsaturated actuators)) qacc = f,
+// qvel_smooth = qvel + h qacc. The state is not changed: solve.wgsl adds joint limits and contacts
+// to that velocity and steps qpos.
 // CPU twin: src/cpu/dynamics.rs. Dispatcher: src/sim/dynamics.rs.
 //
 // | binding | name      | shape           | meaning                                   | unit        |
@@ -11,11 +12,13 @@
 // | 1       | bodies    | (n_body) Body   | the model                                 |             |
 // | 2       | dofs      | (nv) Dof        | limits, armature, damping, PD gains       |             |
 // | 3       | opt       | Opt             | gravity, substep                          | m/s^2, s    |
-// | 4       | qpos      | (n_env, nq)     | joint positions (in, out)                 | rad, m      |
-// | 5       | qvel      | (n_env, nv)     | joint velocities (in, out)                | rad/s, m/s  |
+// | 4       | qpos      | (n_env, nq)     | joint positions (in)                      | rad, m      |
+// | 5       | qvel      | (n_env, nv)     | joint velocities (in)                     | rad/s, m/s  |
 // | 6       | ctrl      | (n_env, nv)     | PD position targets (in)                  | rad, m      |
 // | 7       | qm        | (n_env, nv, nv) | mass matrix incl. armature, at the input  | kg m^2, kg  |
 // | 8       | qfrc_bias | (n_env, nv)     | bias forces at the input state (out)      | N m, N      |
+// | 9       | qvel_smooth | (n_env, nv)   | the new velocity without constraints (out) | rad/s, m/s |
+// | 10      | qld       | (n_env, nv, nv) | Cholesky factor of M + h(D + Kv), lower (out) |          |
 
 //!include shared/tree.wgsl
 //!include shared/linalg.wgsl
@@ -27,11 +30,8 @@
 @group(0) @binding(6) var<storage, read_write> ctrl: array<f32>;
 @group(0) @binding(7) var<storage, read_write> qm: array<f32>;
 @group(0) @binding(8) var<storage, read_write> qfrc_bias: array<f32>;
-
-// Joint limits solved for this substep: at most one row per dof.
-const LIMIT_ITERS: u32 = 16u;
-// Share of an existing limit violation removed per substep (the rest next time): stable, no bounce.
-const LIMIT_RECOVERY: f32 = 0.2;
+@group(0) @binding(9) var<storage, read_write> qvel_smooth: array<f32>;
+@group(0) @binding(10) var<storage, read_write> qld: array<f32>;
 
 var<private> qd: array<f32, MAX_DOF>;
 var<private> bias: array<f32, MAX_DOF>;
@@ -40,11 +40,6 @@ var<private> wd: array<vec3<f32>, MAX_BODY>;  // angular acceleration at qacc = 
 var<private> acc: array<vec3<f32>, MAX_BODY>; // linear acceleration of the origin at qacc = 0, plus -g
 var<private> fb: array<vec3<f32>, MAX_BODY>;  // force on the body, then on its subtree
 var<private> nb: array<vec3<f32>, MAX_BODY>;  // torque about the body origin, then of its subtree
-var<private> lim_dof: array<u32, MAX_DOF>;
-var<private> lim_sign: array<f32, MAX_DOF>;
-var<private> lim_rhs: array<f32, MAX_DOF>;
-var<private> lim_lambda: array<f32, MAX_DOF>;
-var<private> lim_col: array<f32, 256>;        // column r of (M + h D)^-1 for row r, MAX_DOF each
 
 var<private> inert: array<mat3x3<f32>, MAX_BODY>; // body inertia about its centre of mass, world axes
 var<private> cmass: array<f32, MAX_BODY>;          // subtree mass
@@ -176,58 +171,6 @@ fn rne(nv: u32) {
     }
 }
 
-// Joint limits as hard velocity constraints on this step, solved by projected Gauss-Seidel with the
-// implicit mass matrix (factored in lin_a): an exact, parameter-free stop for a handful of rows,
-// simpler than MuJoCo's soft limits, and never active while the arm stays inside its ranges.
-// lin_x holds the new velocities and is updated in place.
-fn joint_limits(nv: u32, h: f32) {
-    var n = 0u;
-    var v = lin_x;
-    for (var i = 0u; i < nv; i++) {
-        let rg = dofs[i].range;
-        if rg.x > rg.y {
-            continue;
-        }
-        let qn = q[i] + h * v[i];
-        if qn < rg.x || qn > rg.y {
-            let s = select(-1.0, 1.0, qn < rg.x);
-            let e = s * (select(rg.y, rg.x, qn < rg.x) - q[i]); // > 0: already past the limit
-            lim_dof[n] = i;
-            lim_sign[n] = s;
-            lim_rhs[n] = e / h * select(1.0, LIMIT_RECOVERY, e > 0.0);
-            lim_lambda[n] = 0.0;
-            n++;
-        }
-    }
-    if n == 0u {
-        return;
-    }
-    for (var r = 0u; r < n; r++) {
-        for (var i = 0u; i < nv; i++) {
-            lin_x[i] = 0.0;
-        }
-        lin_x[lim_dof[r]] = 1.0;
-        chol_solve(nv);
-        for (var i = 0u; i < nv; i++) {
-            lim_col[r * MAX_DOF + i] = lin_x[i];
-        }
-    }
-    for (var it = 0u; it < LIMIT_ITERS; it++) {
-        for (var r = 0u; r < n; r++) {
-            let i = lim_dof[r];
-            let s = lim_sign[r];
-            let a = lim_col[r * MAX_DOF + i];
-            let l = max(0.0, lim_lambda[r] - (s * v[i] - lim_rhs[r]) / a);
-            let dl = (l - lim_lambda[r]) * s;
-            lim_lambda[r] = l;
-            for (var k = 0u; k < nv; k++) {
-                v[k] += lim_col[r * MAX_DOF + k] * dl;
-            }
-        }
-    }
-    lin_x = v;
-}
-
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let env = gid.x;
@@ -263,13 +206,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         lin_a[i * nv + i] += h * (dof.damping + select(dof.kv, 0.0, saturated));
     }
     chol_factor(nv);
+    for (var i = 0u; i < nv * nv; i++) {
+        qld[env * dims.nv * dims.nv + i] = lin_a[i];
+    }
     chol_solve(nv);
     for (var i = 0u; i < nv; i++) {
-        lin_x[i] = qd[i] + h * lin_x[i];
-    }
-    joint_limits(nv, h);
-    for (var i = 0u; i < nv; i++) {
-        qvel[env * dims.nv + i] = lin_x[i];
-        qpos[env * dims.nq + i] = q[i] + h * lin_x[i];
+        qvel_smooth[env * dims.nv + i] = qd[i] + h * lin_x[i];
     }
 }

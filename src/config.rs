@@ -274,11 +274,16 @@ pub struct SimConfig {
     pub substeps: u32,
     /// m/s^2, world frame.
     pub gravity: [f32; 3],
+    /// Coulomb friction of the ground and of the robot's geoms (a contact takes the larger of its
+    /// two geoms', as MuJoCo does).
+    pub friction: f32,
+    /// Contacts on (SPEC); off leaves only the joint limits (as MuJoCo's `contact` flag disabled).
+    pub contacts: bool,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
-        Self { dt: 0.01, substeps: 2, gravity: [0.0, 0.0, -9.81] }
+        Self { dt: 0.01, substeps: 2, gravity: [0.0, 0.0, -9.81], friction: 1.0, contacts: true }
     }
 }
 
@@ -365,6 +370,9 @@ impl Config {
         let s = &self.sim;
         if !(s.dt > 0.0 && s.dt.is_finite()) || s.substeps == 0 {
             bail!("sim.dt must be > 0 and sim.substeps >= 1 (got {} and {})", s.dt, s.substeps);
+        }
+        if !(s.friction >= 0.0 && s.friction.is_finite()) {
+            bail!("sim.friction must be >= 0 (got {})", s.friction);
         }
         if self.task.max_len(s.dt) == 0 {
             bail!("task.episode_length_s must be at least one control step (sim.dt = {})", s.dt);

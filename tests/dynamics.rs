@@ -84,35 +84,44 @@ fn random_batch(sim: &Sim, n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>
 }
 
 #[test]
-fn gpu_substep_matches_cpu_twin_on_random_states() {
+fn gpu_smooth_dynamics_match_cpu_twin_on_random_states() {
     let sim = sim();
     let m = &sim.model;
     let (n, nv) = (2048, m.nv);
-    let (mut qpos, mut qvel, ctrl) = random_batch(&sim, n, 11);
+    let (qpos, qvel, ctrl) = random_batch(&sim, n, 11);
     let s = sim.state(n);
     s.set_qpos(sim.gpu, &qpos);
     s.set_qvel(sim.gpu, &qvel);
     s.set_ctrl(sim.gpu, &ctrl);
-    sim.gpu.write(&s.qm, &vec![f32::NAN; n * nv * nv]);
-    sim.gpu.write(&s.qfrc_bias, &vec![f32::NAN; n * nv]);
+    for b in [&s.qm, &s.qld] {
+        sim.gpu.write(b, &vec![f32::NAN; n * nv * nv]);
+    }
+    for b in [&s.qfrc_bias, &s.qvel_smooth] {
+        sim.gpu.write(b, &vec![f32::NAN; n * nv]);
+    }
     sim.dynamics(&s);
-    let (gq, gv): (Vec<f32>, Vec<f32>) = (sim.gpu.read(&s.qpos).unwrap(), sim.gpu.read(&s.qvel).unwrap());
-    let (gm, gb): (Vec<f32>, Vec<f32>) = (sim.gpu.read(&s.qm).unwrap(), sim.gpu.read(&s.qfrc_bias).unwrap());
+    let read = |b| -> Vec<f32> { sim.gpu.read(b).unwrap() };
+    let (gm, gb, gv, gl) = (read(&s.qm), read(&s.qfrc_bias), read(&s.qvel_smooth), read(&s.qld));
+    assert_eq!((read(&s.qpos), read(&s.qvel)), (qpos.clone(), qvel.clone()), "the smooth dynamics leave the state as it is");
 
-    let (mut qm, mut bias) = (vec![0.0; n * nv * nv], vec![0.0; n * nv]);
-    cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &mut qpos, &mut qvel, &ctrl, cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias });
+    let (mut qm, mut bias, mut vs, mut ld) = (vec![0.0; n * nv * nv], vec![0.0; n * nv], vec![0.0; n * nv], vec![0.0; n * nv * nv]);
+    let out = cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias, qvel_smooth: &mut vs, qld: &mut ld };
+    cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &qpos, &qvel, &ctrl, out);
     // Same f32 formulas; sums and the Cholesky solve may round differently (FMA on the GPU), and the
     // solve divides by h = 0.005 s worth of inertia: velocities agree to ~1e-4 rad/s.
-    let e = [max_abs_diff(&gm, &qm), max_abs_diff(&gb, &bias), max_abs_diff(&gv, &qvel), max_abs_diff(&gq, &qpos)];
-    eprintln!("GPU vs twin, one substep of {n} envs: qm {:e}, qfrc_bias {:e}, qvel {:e}, qpos {:e}", e[0], e[1], e[2], e[3]);
-    assert!(e[0] < 1e-4 && e[1] < 1e-3, "qm {:e}, qfrc_bias {:e}", e[0], e[1]);
-    assert!(e[2] < 1e-3 && e[3] < 1e-5, "qvel {:e}, qpos {:e}", e[2], e[3]);
+    let e = [max_abs_diff(&gm, &qm), max_abs_diff(&gb, &bias), max_abs_diff(&gv, &vs), max_abs_diff(&gl, &ld)];
+    eprintln!("GPU vs twin, one substep of {n} envs: qm {:e}, qfrc_bias {:e}, qvel_smooth {:e}, qld {:e}", e[0], e[1], e[2], e[3]);
+    assert!(e[0] < 1e-4 && e[1] < 1e-3 && e[3] < 1e-4, "qm {:e}, qfrc_bias {:e}, qld {:e}", e[0], e[1], e[3]);
+    assert!(e[2] < 1e-3, "qvel_smooth {:e}", e[2]);
 }
 
 #[test]
 fn pd_trajectories_match_mujoco_for_one_second() {
     let g = golden();
-    let sim = sim();
+    // The goldens are MuJoCo's with contacts off (tools/mujoco_ref.py goldens).
+    let mut cfg = Config::default();
+    cfg.sim.contacts = false;
+    let sim = Sim::from_model(model(), &cfg).unwrap();
     let m = &sim.model;
     let (n, nq) = (g.trajectories.len(), m.nq);
     assert!(n >= 20);

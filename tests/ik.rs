@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{Rng, max_abs_diff, model, random_qpos};
+use common::{Rng, down, max_abs_diff, model, random_qpos};
 use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
 use grasp_gpu::cpu::ik::rotation_error;
@@ -146,10 +146,6 @@ fn full_solve_matches_cpu_twin() {
 }
 
 /// The hand pointing down (its z along -z), turned by `yaw` about the vertical.
-fn down(yaw: f32) -> [f32; 4] {
-    cpu::math::quat_mul(cpu::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
-}
-
 #[test]
 fn scripted_reach_follows_a_descent_close_and_lift() {
     let sim = sim();

@@ -38,6 +38,10 @@ struct Dof {
 struct Opt {
     gravity: vec3<f32>, // m/s^2
     timestep: f32,      // one substep (s)
+    friction: f32,      // Coulomb coefficient of the ground and the robot's geoms
+    pad0: f32,
+    pad1: f32,
+    pad2: f32,
 }
 
 // IK options: the action step (ik.wgsl) and the full solve (ik_solve.wgsl).
@@ -94,4 +98,19 @@ struct FreeBox {
     pad0: u32,
     pad1: u32,
     pad2: u32,
+}
+
+// Contacts of one environment, found by collide.wgsl and solved by solve.wgsl: at most MAX_CON.
+const MAX_CON: u32 = 16u;
+const CON_GROUND: i32 = -1; // Contact.body_a / body_b: the ground plane
+const CON_BOX: i32 = -2;    // ... the task's box
+
+// One contact point between a (the ground or the box) and b (the box or an arm body).
+struct Contact {
+    pos: vec4<f32>,    // xyz: the point, world (m); w: distance along the normal, < 0 penetrating (m)
+    normal: vec4<f32>, // xyz: unit normal from a to b; w: friction coefficient
+    body_a: i32,       // CON_GROUND or CON_BOX
+    body_b: i32,       // CON_BOX or an arm body index
+    pad0: u32,
+    pad1: u32,
 }

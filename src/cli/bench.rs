@@ -92,7 +92,8 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
         ("actions", ms(&mut || drop(sim.gpu.handle(random_actions())))?),
         ("ik", ms(&mut || sim.ik_step(state, &action))?),
         ("dynamics", ms(&mut || sim.dynamics(state))?),
-        ("free_box", ms(&mut || sim.free_box(state))?),
+        ("collide", ms(&mut || sim.collide(state))?),
+        ("solve", ms(&mut || sim.solve(state))?),
         ("task", ms(&mut || env.task(crate::task::gpu::MODE_STEP))?),
     ];
     let adapter = &sim.gpu.adapter;
@@ -106,7 +107,7 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
     } else {
         println!("grasp env on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
         let list: Vec<String> = stages.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
-        println!("ms per call (dynamics and free_box run {} times a step): {}", sim.substeps, list.join(", "));
+        println!("ms per call (dynamics, collide and solve run {} times a step): {}", sim.substeps, list.join(", "));
     }
     Ok(())
 }
@@ -180,17 +181,18 @@ pub fn bench_targets(qpos: &[f32]) -> Vec<f32> {
 fn cpu_twin(sim: &Sim, qpos: &[f32], ctrl: &[f32], max_steps: usize, budget: Duration) -> (usize, f64) {
     let m = &sim.model;
     let (n, nb, nv) = (qpos.len() / m.nq, m.n_body(), m.nv);
-    let (mut q, mut v) = (qpos.to_vec(), vec![0.0; qpos.len()]);
-    let (mut qm, mut bias) = (vec![0.0; n * nv * nv], vec![0.0; n * nv]);
+    let mut p = cpu::physics::Physics::new(m, sim.free_box, n);
+    p.qpos.copy_from_slice(qpos);
+    p.ctrl.copy_from_slice(ctrl);
+    let geoms = m.moving_collision_geoms();
     let (mut xpos, mut xquat, mut jac) = (vec![0.0; n * nb * 3], vec![0.0; n * nb * 4], vec![0.0; n * 6 * nv]);
     let t0 = Instant::now();
     let mut steps = 0;
     while steps < max_steps && (steps == 0 || t0.elapsed() < budget) {
         for _ in 0..sim.substeps {
-            let out = cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias };
-            cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &mut q, &mut v, ctrl, out);
+            p.substep(m, &geoms, &sim.opt);
         }
-        cpu::kinematics::kinematics(&m.bodies, m.nq, &q, &mut xpos, &mut xquat);
+        cpu::kinematics::kinematics(&m.bodies, m.nq, &p.qpos, &mut xpos, &mut xquat);
         cpu::jacobian::jacobian(&m.bodies, nv, m.hand, &xpos, &xquat, &mut jac);
         steps += 1;
     }

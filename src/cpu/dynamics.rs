@@ -5,15 +5,16 @@ use super::math::{V3, add, cross, dot, quat_rotate, scale, sub};
 use super::tree::{Tree, xyz};
 use crate::model::gpu::{Body, Dof, JNT_FIXED, JNT_HINGE, Opt};
 
-const LIMIT_ITERS: usize = 16;
-const LIMIT_RECOVERY: f32 = 0.2;
-
-/// The step's by-products at the input state, as the shader writes them.
+/// What the shader writes, all at the input state.
 pub struct Outputs<'a> {
     /// (n_env, nv, nv)
     pub qm: &'a mut [f32],
     /// (n_env, nv)
     pub qfrc_bias: &'a mut [f32],
+    /// (n_env, nv)
+    pub qvel_smooth: &'a mut [f32],
+    /// (n_env, nv, nv)
+    pub qld: &'a mut [f32],
 }
 
 /// 3x3 matrix as three columns, as WGSL's mat3x3.
@@ -142,52 +143,14 @@ fn rne(bodies: &[Body], nv: usize, opt: &Opt, t: &Tree, inert: &[M3], qd: &[f32]
     }
 }
 
-fn joint_limits(dofs: &[Dof], q: &[f32], h: f32, l: &[f32], v: &mut [f32]) {
-    let nv = dofs.len();
-    let mut rows = Vec::new(); // (dof, sign, rhs)
-    for (i, d) in dofs.iter().enumerate() {
-        let rg = d.range;
-        if rg[0] > rg[1] {
-            continue;
-        }
-        let qn = q[i] + h * v[i];
-        if qn < rg[0] || qn > rg[1] {
-            let lower = qn < rg[0];
-            let s = if lower { 1.0 } else { -1.0 };
-            let e = s * (if lower { rg[0] } else { rg[1] } - q[i]);
-            rows.push((i, s, e / h * if e > 0.0 { LIMIT_RECOVERY } else { 1.0 }));
-        }
-    }
-    let cols: Vec<Vec<f32>> = rows
-        .iter()
-        .map(|&(i, ..)| {
-            let mut x = vec![0.0; nv];
-            x[i] = 1.0;
-            chol_solve(l, nv, &mut x);
-            x
-        })
-        .collect();
-    let mut lambda = vec![0.0f32; rows.len()];
-    for _ in 0..LIMIT_ITERS {
-        for (r, &(i, s, rhs)) in rows.iter().enumerate() {
-            let nl = (lambda[r] - (s * v[i] - rhs) / cols[r][i]).max(0.0);
-            let dl = (nl - lambda[r]) * s;
-            lambda[r] = nl;
-            for k in 0..nv {
-                v[k] += cols[r][k] * dl;
-            }
-        }
-    }
-}
-
-/// qpos, qvel (n_env, nv) advance one substep under PD targets ctrl (n_env, nv).
-pub fn dynamics(bodies: &[Body], dofs: &[Dof], opt: &Opt, qpos: &mut [f32], qvel: &mut [f32], ctrl: &[f32], out: Outputs) {
+/// The smooth dynamics of one substep from qpos, qvel (n_env, nv) under PD targets ctrl (n_env, nv).
+pub fn dynamics(bodies: &[Body], dofs: &[Dof], opt: &Opt, qpos: &[f32], qvel: &[f32], ctrl: &[f32], out: Outputs) {
     let nv = dofs.len();
     let h = opt.timestep;
     let mut t = Tree::new(bodies, nv);
     let (mut a, mut x, mut bias) = (vec![0.0; nv * nv], vec![0.0; nv], vec![0.0; nv]);
     for env in 0..qpos.len() / nv {
-        let (q, qd) = (&mut qpos[env * nv..][..nv], &mut qvel[env * nv..][..nv]);
+        let (q, qd) = (&qpos[env * nv..][..nv], &qvel[env * nv..][..nv]);
         t.q.copy_from_slice(q);
         t.fk(bodies);
         let inert = mass_matrix(bodies, dofs, &t, &mut a);
@@ -206,14 +169,10 @@ pub fn dynamics(bodies: &[Body], dofs: &[Dof], opt: &Opt, qpos: &mut [f32], qvel
             a[i * nv + i] += h * (d.damping + if saturated { 0.0 } else { d.kv });
         }
         chol_factor(&mut a, nv);
+        out.qld[env * nv * nv..][..nv * nv].copy_from_slice(&a);
         chol_solve(&a, nv, &mut x);
         for i in 0..nv {
-            x[i] = qd[i] + h * x[i];
-        }
-        joint_limits(dofs, q, h, &a, &mut x);
-        for i in 0..nv {
-            qd[i] = x[i];
-            q[i] += h * x[i];
+            out.qvel_smooth[env * nv + i] = qd[i] + h * x[i];
         }
     }
 }

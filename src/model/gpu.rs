@@ -69,6 +69,10 @@ pub struct Dof {
 pub struct Opt {
     pub gravity: [f32; 3],
     pub timestep: f32,
+    pub friction: f32,
+    pub pad0: f32,
+    pub pad1: f32,
+    pub pad2: f32,
 }
 
 /// Mirrors WGSL `IkOpt`: the options of both IK stages.
@@ -97,6 +101,24 @@ pub struct Geom {
     pub kind: u32,
     pub flags: u32,
     pub pad0: u32,
+}
+
+/// Mirrors WGSL `MAX_CON`: contacts kept per environment.
+pub const MAX_CON: usize = 16;
+/// Mirrors WGSL `CON_GROUND`, `CON_BOX`: the non-arm sides of a contact.
+pub const CON_GROUND: i32 = -1;
+pub const CON_BOX: i32 = -2;
+
+/// Mirrors WGSL `Contact`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Contact {
+    pub pos: [f32; 4],
+    pub normal: [f32; 4],
+    pub body_a: i32,
+    pub body_b: i32,
+    pub pad0: u32,
+    pub pad1: u32,
 }
 
 /// Mirrors WGSL `FreeBox`.
@@ -128,7 +150,8 @@ mod tests {
     fn layouts_match_wgsl() {
         assert_wgsl_layout!(super::Body, "Body", [pos, quat, axis, com_mass, inertia, inertia_off, parent, jnt_type, qpos_adr, dof_adr]);
         assert_wgsl_layout!(super::Dof, "Dof", [range, armature, damping, kp, kv, force_limit, pad0]);
-        assert_wgsl_layout!(super::Opt, "Opt", [gravity, timestep]);
+        assert_wgsl_layout!(super::Opt, "Opt", [gravity, timestep, friction, pad0, pad1, pad2]);
+        assert_wgsl_layout!(super::Contact, "Contact", [pos, normal, body_a, body_b, pad0, pad1]);
         assert_wgsl_layout!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
         assert_wgsl_layout!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
         assert_wgsl_layout!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);

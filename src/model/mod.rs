@@ -6,6 +6,7 @@ pub mod math;
 mod urdf;
 
 use crate::config::Config;
+use bytemuck::Zeroable;
 use anyhow::{Context, Result, bail};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,5 +183,26 @@ impl Model {
 
     pub fn n_body(&self) -> usize {
         self.bodies.len()
+    }
+
+    /// Whether body b or one of its ancestors has a joint.
+    pub fn moves(&self, b: usize) -> bool {
+        let mut k = b as i32;
+        while k >= 0 {
+            if self.bodies[k as usize].jnt_type != gpu::JNT_FIXED {
+                return true;
+            }
+            k = self.bodies[k as usize].parent;
+        }
+        false
+    }
+
+    /// The collision geoms that take part in contacts: those of bodies that move (the base's would
+    /// only ever meet the ground it stands on). Never empty: a robot without any gets one inert
+    /// geom (flags 0), since a GPU buffer cannot be empty.
+    pub fn moving_collision_geoms(&self) -> Vec<gpu::Geom> {
+        let geoms: Vec<gpu::Geom> =
+            self.geoms.iter().filter(|g| g.flags & gpu::GEOM_COLLIDE != 0 && self.moves(g.body as usize)).copied().collect();
+        if geoms.is_empty() { vec![gpu::Geom::zeroed()] } else { geoms }
     }
 }

@@ -1,12 +1,13 @@
 //! The engine: per-environment state on the GPU and one dispatcher per shader stage. Knows nothing of
 //! grasping.
 
+mod collide;
 mod dynamics;
-mod free_box;
 mod ik;
 mod jacobian;
 mod kinematics;
 mod pipeline;
+mod solve;
 mod state;
 
 pub use state::{Frame, State};
@@ -27,10 +28,14 @@ pub struct Sim {
     pub ik_opt: IkOpt,
     /// Physics substeps per control step.
     pub substeps: u32,
+    /// Whether `physics` finds contacts (config sim.contacts); without, ncon stays 0.
+    pub contacts: bool,
     /// The box every new state starts with (config `task.box_*`).
     pub free_box: FreeBox,
-    /// Read-only, shared by all environments: (n_body) Body, (nv) Dof, Opt, IkOpt.
+    /// Read-only, shared by all environments: (n_body) Body, (nv) Dof, (n_geom) Geom (the collision
+    /// geoms of bodies that move), Opt, IkOpt.
     pub(crate) bodies: Handle,
+    geoms: Handle,
     dofs: Handle,
     opt_buf: Handle,
     ik_opt_buf: Handle,
@@ -45,7 +50,7 @@ impl Sim {
 
     pub fn from_model(model: Model, cfg: &Config) -> Result<Self> {
         let gpu = Gpu::get()?;
-        let opt = Opt { gravity: cfg.sim.gravity, timestep: cfg.sim.dt / cfg.sim.substeps as f32 };
+        let opt = Opt { gravity: cfg.sim.gravity, timestep: cfg.sim.dt / cfg.sim.substeps as f32, friction: cfg.sim.friction, pad0: 0.0, pad1: 0.0, pad2: 0.0 };
         let finger = |b: usize| model.desc.bodies[b].joint.as_ref().map_or(u32::MAX, |_| model.bodies[b].dof_adr);
         let ik_opt = IkOpt {
             damping: cfg.ik.damping,
@@ -61,6 +66,7 @@ impl Sim {
             gpu,
             bodies: gpu.upload(&model.bodies),
             dofs: gpu.upload(&model.dofs),
+            geoms: gpu.upload(&model.moving_collision_geoms()),
             opt_buf: gpu.upload(&[opt]),
             ik_opt_buf: gpu.upload(&[ik_opt]),
             ik_closed_buf: gpu.upload(&[IkOpt { gripper: cfg.control.gripper_closed, ..ik_opt }]),
@@ -68,6 +74,7 @@ impl Sim {
             opt,
             ik_opt,
             substeps: cfg.sim.substeps,
+            contacts: cfg.sim.contacts,
             free_box: cfg.task.free_box(),
         })
     }

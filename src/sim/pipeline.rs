@@ -9,12 +9,15 @@ impl Sim {
         self.hand_jacobian(s);
     }
 
-    /// The physics substeps of one control step towards the PD targets in `s.ctrl`: the arm, then
-    /// the box where it is free (no contacts between the two yet).
+    /// The physics substeps of one control step towards the PD targets in `s.ctrl`: smooth
+    /// dynamics, contacts (unless switched off), then limits and contacts solved and the step taken.
     pub fn physics(&self, s: &State) {
         for _ in 0..self.substeps {
             self.dynamics(s);
-            self.free_box(s);
+            if self.contacts {
+                self.collide(s);
+            }
+            self.solve(s);
         }
     }
 

@@ -10,6 +10,10 @@
 //! | hand_jac     | (n_env, 6, nv)     | Jacobian of the hand origin, linear first      | m/rad      |
 //! | qm           | (n_env, nv, nv)    | mass matrix incl. armature (last substep's)    | kg m^2, kg |
 //! | qfrc_bias    | (n_env, nv)        | gravity + Coriolis forces (last substep's)     | N m, N     |
+//! | qvel_smooth  | (n_env, nv)        | velocity after a substep without constraints   | rad/s, m/s |
+//! | qld          | (n_env, nv, nv)    | Cholesky factor of M + h(D + Kv), lower         |            |
+//! | contacts     | (n_env, MAX_CON)   | Contact: point, gap, normal, friction, bodies   | m          |
+//! | ncon         | (n_env) u32        | valid entries of contacts                      |            |
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
 //! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
@@ -19,7 +23,8 @@
 
 use crate::gpu::Gpu;
 use crate::model::Model;
-use crate::model::gpu::{Dims, FreeBox};
+use crate::model::gpu::{Contact, Dims, FreeBox, MAX_CON};
+use bytemuck::Zeroable;
 use anyhow::Result;
 use burn::tensor::Tensor;
 use cubecl::server::Handle;
@@ -34,6 +39,10 @@ pub struct State {
     pub hand_jac: Handle,
     pub qm: Handle,
     pub qfrc_bias: Handle,
+    pub qvel_smooth: Handle,
+    pub qld: Handle,
+    pub contacts: Handle,
+    pub ncon: Handle,
     pub ik_goal: Handle,
     pub ik_solution: Handle,
     pub ik_converged: Handle,
@@ -71,6 +80,10 @@ impl State {
             hand_jac: zeros(n_env * 6 * nv),
             qm: zeros(n_env * nv * nv),
             qfrc_bias: zeros(n_env * nv),
+            qvel_smooth: zeros(n_env * nv),
+            qld: zeros(n_env * nv * nv),
+            contacts: gpu.upload(&vec![Contact::zeroed(); n_env * MAX_CON]),
+            ncon: gpu.upload(&vec![0u32; n_env]),
             ik_goal: zeros(n_env * 7),
             ik_solution: zeros(n_env * nq),
             ik_converged: zeros(n_env),

@@ -54,3 +54,8 @@ pub fn rotation_angle(a: [f64; 4], b: [f64; 4]) -> f64 {
     let s = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     if s.is_nan() { f64::INFINITY } else { 2.0 * s.min(1.0).asin() }
 }
+
+/// The hand (or box) pointing down, turned by `yaw` about z: q_yaw * (0, 1, 0, 0), as SPEC's reset.
+pub fn down(yaw: f32) -> [f32; 4] {
+    grasp_gpu::cpu::math::quat_mul(grasp_gpu::cpu::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
+}

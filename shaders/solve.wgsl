@@ -1,0 +1,262 @@
+// Constraint solver and integration, one thread per environment: joint limits and the contacts of
+// collide.wgsl, solved together in joint space over the arm's dofs and the box's 6 (nv + 6 in all),
+// then the step. CPU twin: src/cpu/solve.rs. Dispatcher: src/sim/solve.rs.
+//
+// Each constraint is a row J of the velocity vector (arm qvel, then box linear and angular velocity,
+// world). The unconstrained velocity is dynamics.wgsl's; its implicit mass matrix M + h(D + Kv)
+// (factored there) and the box's mass and inertia give each row's response M^-1 J^T. Projected
+// Gauss-Seidel, ITERS sweeps, on impulses:
+// - joint limit (one per dof leaving its range): J qvel >= the velocity that stops at the limit, or
+//   removes RECOVERY of a violation per substep;
+// - contact normal: relative velocity along the normal >= -gap / h when apart (speculative: it may
+//   close the gap this substep but not cross it), >= RECOVERY depth / h when penetrating;
+// - contact friction: two tangent rows in a circular cone |lambda_t| <= mu lambda_n.
+// These are hard constraints with a fixed recovery rate rather than MuJoCo's soft impedance, and
+// start cold each substep. Then qpos += h qvel, and the free box moves semi-implicitly with its
+// angular momentum kept through the rotation (so a tumbling box gains no energy). A fixed box has
+// infinite mass: it never moves.
+//
+// | binding | name        | shape            | meaning                                           | unit       |
+// |---------|-------------|------------------|---------------------------------------------------|------------|
+// | 0       | dims        | Dims             | n_env, n_body, nq, nv                             |            |
+// | 1       | bodies      | (n_body) Body    | the model                                         |            |
+// | 2       | dofs        | (nv) Dof         | joint ranges                                      |            |
+// | 3       | opt         | Opt              | gravity, substep                                  | m/s^2, s   |
+// | 4       | qpos        | (n_env, nq)      | joint positions (in, out)                         | rad, m     |
+// | 5       | qvel        | (n_env, nv)      | joint velocities (out)                            | rad/s, m/s |
+// | 6       | qvel_smooth | (n_env, nv)      | unconstrained new velocities (in)                 | rad/s, m/s |
+// | 7       | qld         | (n_env, nv, nv)  | Cholesky factor of M + h(D + Kv), lower (in)      |            |
+// | 8       | boxes       | (n_env) FreeBox  | mass, inertia, free                               |            |
+// | 9       | box_pose    | (n_env, 7)       | centre + orientation (in, out)                    | m, wxyz    |
+// | 10      | box_vel     | (n_env, 6)       | linear, then angular velocity, world (in, out)    | m/s, rad/s |
+// | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
+// | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
+
+//!include shared/tree.wgsl
+//!include shared/linalg.wgsl
+
+@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
+@group(0) @binding(3) var<storage, read_write> opt: Opt;
+@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
+@group(0) @binding(5) var<storage, read_write> qvel: array<f32>;
+@group(0) @binding(6) var<storage, read_write> qvel_smooth: array<f32>;
+@group(0) @binding(7) var<storage, read_write> qld: array<f32>;
+@group(0) @binding(8) var<storage, read_write> boxes: array<FreeBox>;
+@group(0) @binding(9) var<storage, read_write> box_pose: array<f32>;
+@group(0) @binding(10) var<storage, read_write> box_vel: array<f32>;
+@group(0) @binding(11) var<storage, read_write> contacts: array<Contact>;
+@group(0) @binding(12) var<storage, read_write> ncon: array<u32>;
+
+const ITERS: u32 = 16u;
+// Share of a limit violation or a contact's depth removed per substep: stable, no bounce.
+const RECOVERY: f32 = 0.2;
+const NVT: u32 = MAX_DOF + 6u;                  // velocity slots: arm, then box
+const MAX_ROW: u32 = MAX_DOF + 3u * MAX_CON;
+const ROW_BOUND: u32 = 0u;    // lambda >= 0: a joint limit or a contact normal
+const ROW_FRICTION: u32 = 1u; // with the next row: |lambda| <= mu * lambda of the row before
+
+var<private> vel: array<f32, NVT>;
+var<private> row_j: array<f32, 1408>;   // MAX_ROW * NVT: J
+var<private> row_c: array<f32, 1408>;   // M^-1 J^T
+var<private> row_a: array<f32, MAX_ROW>; // J M^-1 J^T
+var<private> row_rhs: array<f32, MAX_ROW>;
+var<private> row_lambda: array<f32, MAX_ROW>;
+var<private> row_mu: array<f32, MAX_ROW>;
+var<private> row_kind: array<u32, MAX_ROW>;
+var<private> n_row: u32;
+var<private> nvt: u32;
+var<private> box: FreeBox;
+var<private> box_c: vec3<f32>;
+var<private> box_q: vec4<f32>;
+
+// Inertia (world frame) times x, and its inverse times x, for orientation r.
+fn inertia_mul(r: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
+    return quat_rotate(r, inertia * quat_rotate(quat_conj(r), x));
+}
+
+fn inertia_solve(r: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
+    return quat_rotate(r, quat_rotate(quat_conj(r), x) / inertia);
+}
+
+fn row_dot_vel(r: u32) -> f32 {
+    var s = 0.0;
+    for (var k = 0u; k < nvt; k++) {
+        s += row_j[r * NVT + k] * vel[k];
+    }
+    return s;
+}
+
+fn row_apply(r: u32, dl: f32) {
+    for (var k = 0u; k < nvt; k++) {
+        vel[k] += row_c[r * NVT + k] * dl;
+    }
+}
+
+// Row n_row gets its J (already in row_j), response and effective mass; then n_row++.
+fn finish_row(kind: u32, rhs: f32, mu: f32) {
+    let r = n_row;
+    let nv = n_dof();
+    for (var i = 0u; i < nv; i++) {
+        lin_x[i] = row_j[r * NVT + i];
+    }
+    chol_solve(nv);
+    for (var i = 0u; i < nv; i++) {
+        row_c[r * NVT + i] = lin_x[i];
+    }
+    let jv = vec3<f32>(row_j[r * NVT + nv], row_j[r * NVT + nv + 1u], row_j[r * NVT + nv + 2u]);
+    let jw = vec3<f32>(row_j[r * NVT + nv + 3u], row_j[r * NVT + nv + 4u], row_j[r * NVT + nv + 5u]);
+    let free = f32(box.free != 0u);
+    let cv = jv * (free / box.mass);
+    let cw = inertia_solve(box_q, box.inertia, jw) * free;
+    for (var k = 0u; k < 3u; k++) {
+        row_c[r * NVT + nv + k] = cv[k];
+        row_c[r * NVT + nv + 3u + k] = cw[k];
+    }
+    var a = 0.0;
+    for (var k = 0u; k < nvt; k++) {
+        a += row_j[r * NVT + k] * row_c[r * NVT + k];
+    }
+    row_a[r] = max(a, 1e-12);
+    row_rhs[r] = rhs;
+    row_lambda[r] = 0.0;
+    row_mu[r] = mu;
+    row_kind[r] = kind;
+    n_row = r + 1u;
+}
+
+// Adds sign * (velocity of point p of body `who` along d) to row r's J.
+fn add_point(r: u32, who: i32, p: vec3<f32>, d: vec3<f32>, sign: f32) {
+    let nv = n_dof();
+    if who == CON_BOX {
+        let t = cross(p - box_c, d);
+        for (var k = 0u; k < 3u; k++) {
+            row_j[r * NVT + nv + k] += sign * d[k];
+            row_j[r * NVT + nv + 3u + k] += sign * t[k];
+        }
+    } else if who >= 0 {
+        for (var i = 0u; i < nv; i++) {
+            row_j[r * NVT + i] += sign * dot(jlin[i], d);
+        }
+    }
+}
+
+fn clear_row(r: u32) {
+    for (var k = 0u; k < NVT; k++) {
+        row_j[r * NVT + k] = 0.0;
+    }
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let env = gid.x;
+    if env >= dims.n_env {
+        return;
+    }
+    let nv = n_dof();
+    nvt = nv + 6u;
+    let h = opt.timestep;
+    for (var i = 0u; i < nv; i++) {
+        q[i] = qpos[env * dims.nq + i];
+        vel[i] = qvel_smooth[env * dims.nv + i];
+    }
+    for (var i = 0u; i < nv * nv; i++) {
+        lin_a[i] = qld[env * dims.nv * dims.nv + i];
+    }
+    box = boxes[env];
+    box_c = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
+    box_q = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
+    let free = box.free != 0u;
+    for (var k = 0u; k < 3u; k++) {
+        vel[nv + k] = select(0.0, box_vel[env * 6u + k] + h * opt.gravity[k], free);
+        vel[nv + 3u + k] = select(0.0, box_vel[env * 6u + 3u + k], free);
+    }
+    n_row = 0u;
+
+    // Joint limits: a row for each dof that would leave its range this substep.
+    for (var i = 0u; i < nv; i++) {
+        let rg = dofs[i].range;
+        if rg.x > rg.y {
+            continue;
+        }
+        let qn = q[i] + h * vel[i];
+        if qn < rg.x || qn > rg.y {
+            let s = select(-1.0, 1.0, qn < rg.x);
+            let e = s * (select(rg.y, rg.x, qn < rg.x) - q[i]); // > 0: already past the limit
+            clear_row(n_row);
+            row_j[n_row * NVT + i] = s;
+            finish_row(ROW_BOUND, e / h * select(1.0, RECOVERY, e > 0.0), 0.0);
+        }
+    }
+
+    // Contacts: a normal and two tangent rows each.
+    tree_fk();
+    for (var c = 0u; c < min(ncon[env], MAX_CON); c++) {
+        let con = contacts[env * MAX_CON + c];
+        let p = con.pos.xyz;
+        let n = con.normal.xyz;
+        let t1 = normalize(select(cross(n, vec3<f32>(1.0, 0.0, 0.0)), cross(n, vec3<f32>(0.0, 1.0, 0.0)), abs(n.x) > 0.5));
+        let t2 = cross(n, t1);
+        if con.body_b >= 0 {
+            tree_jacobian(u32(con.body_b), p);
+        }
+        let dirs = array<vec3<f32>, 3>(n, t1, t2);
+        for (var d = 0u; d < 3u; d++) {
+            clear_row(n_row + d);
+            add_point(n_row + d, con.body_b, p, dirs[d], 1.0);
+            add_point(n_row + d, con.body_a, p, dirs[d], -1.0);
+        }
+        let dist = con.pos.w;
+        finish_row(ROW_BOUND, select(-RECOVERY * dist / h, -dist / h, dist >= 0.0), 0.0);
+        finish_row(ROW_FRICTION, 0.0, con.normal.w);
+        finish_row(ROW_FRICTION, 0.0, con.normal.w);
+    }
+
+    for (var it = 0u; it < ITERS; it++) {
+        var r = 0u;
+        loop {
+            if r >= n_row {
+                break;
+            }
+            if row_kind[r] == ROW_FRICTION {
+                var l = vec2<f32>(row_lambda[r] - row_dot_vel(r) / row_a[r], row_lambda[r + 1u] - row_dot_vel(r + 1u) / row_a[r + 1u]);
+                let limit = row_mu[r] * row_lambda[r - 1u];
+                let len = length(l);
+                if len > limit {
+                    l *= limit / len;
+                }
+                row_apply(r, l.x - row_lambda[r]);
+                row_apply(r + 1u, l.y - row_lambda[r + 1u]);
+                row_lambda[r] = l.x;
+                row_lambda[r + 1u] = l.y;
+                r += 2u;
+            } else {
+                let l = max(row_lambda[r] - (row_dot_vel(r) - row_rhs[r]) / row_a[r], 0.0);
+                row_apply(r, l - row_lambda[r]);
+                row_lambda[r] = l;
+                r += 1u;
+            }
+        }
+    }
+
+    for (var i = 0u; i < nv; i++) {
+        qvel[env * dims.nv + i] = vel[i];
+        qpos[env * dims.nq + i] = q[i] + h * vel[i];
+    }
+    if free {
+        let v = vec3<f32>(vel[nv], vel[nv + 1u], vel[nv + 2u]);
+        let w0 = vec3<f32>(vel[nv + 3u], vel[nv + 4u], vel[nv + 5u]);
+        // Semi-implicit step; the new orientation's inertia carries the same angular momentum.
+        let momentum = inertia_mul(box_q, box.inertia, w0);
+        let p = box_c + h * v;
+        let r = quat_normalize(box_q + 0.5 * h * quat_mul(vec4<f32>(0.0, w0), box_q));
+        let w = inertia_solve(r, box.inertia, momentum);
+        for (var i = 0u; i < 3u; i++) {
+            box_pose[env * 7u + i] = p[i];
+            box_vel[env * 6u + i] = v[i];
+            box_vel[env * 6u + 3u + i] = w[i];
+        }
+        for (var i = 0u; i < 4u; i++) {
+            box_pose[env * 7u + 3u + i] = r[i];
+        }
+    }
+}
