@@ -138,9 +138,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     add_contact(p, f.w, -f.xyz, mu_box, CON_BOX, b);
                 }
             }
-            for (var k = 0u; k < 8u; k++) {
-                let p = corner(gc, gr, e, k);
-                add_contact(p, p.z, up, opt.friction, CON_GROUND, b);
+            if gc.z < length(e) + MARGIN {
+                for (var k = 0u; k < 8u; k++) {
+                    let p = corner(gc, gr, e, k);
+                    add_contact(p, p.z, up, opt.friction, CON_GROUND, b);
+                }
             }
         } else {
             // Sphere: one centre; capsule or cylinder: the segment along local z.
@@ -154,7 +156,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     sphere_box(gc + axis, radius, bc, br, bx.half, mu_box, b);
                 }
             }
-            for (var k = 0u; k < select(2u, 1u, half == 0.0); k++) {
+            let near_ground = gc.z < half + radius + MARGIN;
+            for (var k = 0u; near_ground && k < select(2u, 1u, half == 0.0); k++) {
                 let s = gc + axis * select(-1.0, 1.0, k == 1u);
                 add_contact(s - up * radius, s.z - radius, up, opt.friction, CON_GROUND, b);
             }

@@ -31,6 +31,7 @@
 // | 10      | box_vel     | (n_env, 6)       | linear, then angular velocity, world (in, out)    | m/s, rad/s |
 // | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
+// | 13      | efc         | (n_env, nv + 3 MAX_CON, 2, nv + 6) | scratch: each row's J, M^-1 J^T |            |
 
 //!include shared/tree.wgsl
 //!include shared/linalg.wgsl
@@ -46,24 +47,38 @@
 @group(0) @binding(10) var<storage, read_write> box_vel: array<f32>;
 @group(0) @binding(11) var<storage, read_write> contacts: array<Contact>;
 @group(0) @binding(12) var<storage, read_write> ncon: array<u32>;
+@group(0) @binding(13) var<storage, read_write> efc: array<f32>;
 
 const ITERS: u32 = 16u;
+// Contact normals are soft, as MuJoCo's constraints: each normal impulse is regularised by
+// R = A (1 - d) / d (A its effective inverse mass, d the impedance), which spreads a load evenly
+// over the points of a face instead of wherever Gauss-Seidel happens to put it (a pad pressed on
+// the box then resists twisting with all its corners). Friction and joint limits stay hard:
+// regularised friction lets a resting box creep.
+const IMPEDANCE: f32 = 0.9;
 // Share of a limit violation or a contact's depth removed per substep: stable, no bounce.
 const RECOVERY: f32 = 0.2;
-const NVT: u32 = MAX_DOF + 6u;                  // velocity slots: arm, then box
 const MAX_ROW: u32 = MAX_DOF + 3u * MAX_CON;
 const ROW_BOUND: u32 = 0u;    // lambda >= 0: a joint limit or a contact normal
 const ROW_FRICTION: u32 = 1u; // with the next row: |lambda| <= mu * lambda of the row before
 
-var<private> vel: array<f32, NVT>;
-var<private> row_j: array<f32, 1408>;   // MAX_ROW * NVT: J
-var<private> row_c: array<f32, 1408>;   // M^-1 J^T
-var<private> row_a: array<f32, MAX_ROW>; // J M^-1 J^T
+// The rows of this environment's solve. J and M^-1 J^T live in the efc buffer (a GPU thread has
+// little fast memory, and WGSL would zero-fill a private array of this size on every launch).
+var<private> efc_base: u32;                  // this environment's first slot in efc
+var<private> row_a: array<f32, MAX_ROW>;     // J M^-1 J^T + row_r
+var<private> row_r: array<f32, MAX_ROW>;     // regularisation (softness)
 var<private> row_rhs: array<f32, MAX_ROW>;
 var<private> row_lambda: array<f32, MAX_ROW>;
 var<private> row_mu: array<f32, MAX_ROW>;
 var<private> row_kind: array<u32, MAX_ROW>;
 var<private> n_row: u32;
+
+// Slot k of row r's J (its M^-1 J^T follows at + nvt).
+fn jslot(r: u32, k: u32) -> u32 {
+    return efc_base + r * 2u * nvt + k;
+}
+
+var<private> vel: array<f32, 22>;  // MAX_DOF + 6: arm, then box
 var<private> nvt: u32;
 var<private> box: FreeBox;
 var<private> box_c: vec3<f32>;
@@ -81,42 +96,50 @@ fn inertia_solve(r: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
 fn row_dot_vel(r: u32) -> f32 {
     var s = 0.0;
     for (var k = 0u; k < nvt; k++) {
-        s += row_j[r * NVT + k] * vel[k];
+        s += efc[jslot(r, k)] * vel[k];
     }
     return s;
 }
 
 fn row_apply(r: u32, dl: f32) {
     for (var k = 0u; k < nvt; k++) {
-        vel[k] += row_c[r * NVT + k] * dl;
+        vel[k] += efc[jslot(r, k) + nvt] * dl;
     }
 }
 
-// Row n_row gets its J (already in row_j), response and effective mass; then n_row++.
-fn finish_row(kind: u32, rhs: f32, mu: f32) {
+fn clear_row(r: u32) {
+    for (var k = 0u; k < nvt; k++) {
+        efc[jslot(r, k)] = 0.0;
+    }
+}
+
+// Row n gets its J (already in j), response, effective mass and softness; then n++.
+fn finish_row(kind: u32, rhs: f32, mu: f32, soft: bool) {
     let r = n_row;
     let nv = n_dof();
     for (var i = 0u; i < nv; i++) {
-        lin_x[i] = row_j[r * NVT + i];
+        lin_x[i] = efc[jslot(r, i)];
     }
     chol_solve(nv);
     for (var i = 0u; i < nv; i++) {
-        row_c[r * NVT + i] = lin_x[i];
+        efc[jslot(r, i) + nvt] = lin_x[i];
     }
-    let jv = vec3<f32>(row_j[r * NVT + nv], row_j[r * NVT + nv + 1u], row_j[r * NVT + nv + 2u]);
-    let jw = vec3<f32>(row_j[r * NVT + nv + 3u], row_j[r * NVT + nv + 4u], row_j[r * NVT + nv + 5u]);
+    let jv = vec3<f32>(efc[jslot(r, nv)], efc[jslot(r, nv + 1u)], efc[jslot(r, nv + 2u)]);
+    let jw = vec3<f32>(efc[jslot(r, nv + 3u)], efc[jslot(r, nv + 4u)], efc[jslot(r, nv + 5u)]);
     let free = f32(box.free != 0u);
     let cv = jv * (free / box.mass);
     let cw = inertia_solve(box_q, box.inertia, jw) * free;
     for (var k = 0u; k < 3u; k++) {
-        row_c[r * NVT + nv + k] = cv[k];
-        row_c[r * NVT + nv + 3u + k] = cw[k];
+        efc[jslot(r, nv + k) + nvt] = cv[k];
+        efc[jslot(r, nv + 3u + k) + nvt] = cw[k];
     }
     var a = 0.0;
     for (var k = 0u; k < nvt; k++) {
-        a += row_j[r * NVT + k] * row_c[r * NVT + k];
+        a += efc[jslot(r, k)] * efc[jslot(r, k) + nvt];
     }
-    row_a[r] = max(a, 1e-12);
+    let reg = select(0.0, a * (1.0 - IMPEDANCE) / IMPEDANCE, soft);
+    row_a[r] = max(a, 1e-12) + reg;
+    row_r[r] = reg;
     row_rhs[r] = rhs;
     row_lambda[r] = 0.0;
     row_mu[r] = mu;
@@ -130,61 +153,39 @@ fn add_point(r: u32, who: i32, p: vec3<f32>, d: vec3<f32>, sign: f32) {
     if who == CON_BOX {
         let t = cross(p - box_c, d);
         for (var k = 0u; k < 3u; k++) {
-            row_j[r * NVT + nv + k] += sign * d[k];
-            row_j[r * NVT + nv + 3u + k] += sign * t[k];
+            efc[jslot(r, nv + k)] += sign * d[k];
+            efc[jslot(r, nv + 3u + k)] += sign * t[k];
         }
     } else if who >= 0 {
         for (var i = 0u; i < nv; i++) {
-            row_j[r * NVT + i] += sign * dot(jlin[i], d);
+            efc[jslot(r, i)] += sign * dot(jlin[i], d);
         }
     }
 }
 
-fn clear_row(r: u32) {
-    for (var k = 0u; k < NVT; k++) {
-        row_j[r * NVT + k] = 0.0;
-    }
+// Whether dof i leaves its range this substep at velocity vel[i].
+fn leaves_range(i: u32, h: f32) -> bool {
+    let rg = dofs[i].range;
+    let qn = q[i] + h * vel[i];
+    return rg.x <= rg.y && (qn < rg.x || qn > rg.y);
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let env = gid.x;
-    if env >= dims.n_env {
-        return;
-    }
+// Builds the rows of this environment's limits and contacts and solves them: vel changes.
+fn constrain(env: u32, h: f32) {
+    n_row = 0u;
     let nv = n_dof();
-    nvt = nv + 6u;
-    let h = opt.timestep;
-    for (var i = 0u; i < nv; i++) {
-        q[i] = qpos[env * dims.nq + i];
-        vel[i] = qvel_smooth[env * dims.nv + i];
-    }
     for (var i = 0u; i < nv * nv; i++) {
         lin_a[i] = qld[env * dims.nv * dims.nv + i];
     }
-    box = boxes[env];
-    box_c = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
-    box_q = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
-    let free = box.free != 0u;
-    for (var k = 0u; k < 3u; k++) {
-        vel[nv + k] = select(0.0, box_vel[env * 6u + k] + h * opt.gravity[k], free);
-        vel[nv + 3u + k] = select(0.0, box_vel[env * 6u + 3u + k], free);
-    }
-    n_row = 0u;
-
-    // Joint limits: a row for each dof that would leave its range this substep.
     for (var i = 0u; i < nv; i++) {
-        let rg = dofs[i].range;
-        if rg.x > rg.y {
-            continue;
-        }
-        let qn = q[i] + h * vel[i];
-        if qn < rg.x || qn > rg.y {
-            let s = select(-1.0, 1.0, qn < rg.x);
-            let e = s * (select(rg.y, rg.x, qn < rg.x) - q[i]); // > 0: already past the limit
+        if leaves_range(i, h) {
+            let rg = dofs[i].range;
+            let lower = q[i] + h * vel[i] < rg.x;
+            let s = select(-1.0, 1.0, lower);
+            let e = s * (select(rg.y, rg.x, lower) - q[i]); // > 0: already past the limit
             clear_row(n_row);
-            row_j[n_row * NVT + i] = s;
-            finish_row(ROW_BOUND, e / h * select(1.0, RECOVERY, e > 0.0), 0.0);
+            efc[jslot(n_row, i)] = s;
+            finish_row(ROW_BOUND, e / h * select(1.0, RECOVERY, e > 0.0), 0.0, false);
         }
     }
 
@@ -206,9 +207,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             add_point(n_row + d, con.body_a, p, dirs[d], -1.0);
         }
         let dist = con.pos.w;
-        finish_row(ROW_BOUND, select(-RECOVERY * dist / h, -dist / h, dist >= 0.0), 0.0);
-        finish_row(ROW_FRICTION, 0.0, con.normal.w);
-        finish_row(ROW_FRICTION, 0.0, con.normal.w);
+        finish_row(ROW_BOUND, select(-RECOVERY * dist / h, -dist / h, dist >= 0.0), 0.0, true);
+        finish_row(ROW_FRICTION, 0.0, con.normal.w, false);
+        finish_row(ROW_FRICTION, 0.0, con.normal.w, false);
     }
 
     for (var it = 0u; it < ITERS; it++) {
@@ -230,12 +231,43 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 row_lambda[r + 1u] = l.y;
                 r += 2u;
             } else {
-                let l = max(row_lambda[r] - (row_dot_vel(r) - row_rhs[r]) / row_a[r], 0.0);
+                let l = max(row_lambda[r] - (row_dot_vel(r) - row_rhs[r] + row_r[r] * row_lambda[r]) / row_a[r], 0.0);
                 row_apply(r, l - row_lambda[r]);
                 row_lambda[r] = l;
                 r += 1u;
             }
         }
+    }
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let env = gid.x;
+    if env >= dims.n_env {
+        return;
+    }
+    let nv = n_dof();
+    nvt = nv + 6u;
+    efc_base = env * (nv + 3u * MAX_CON) * 2u * nvt;
+    let h = opt.timestep;
+    for (var i = 0u; i < nv; i++) {
+        q[i] = qpos[env * dims.nq + i];
+        vel[i] = qvel_smooth[env * dims.nv + i];
+    }
+    box = boxes[env];
+    box_c = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
+    box_q = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
+    let free = box.free != 0u;
+    for (var k = 0u; k < 3u; k++) {
+        vel[nv + k] = select(0.0, box_vel[env * 6u + k] + h * opt.gravity[k], free);
+        vel[nv + 3u + k] = select(0.0, box_vel[env * 6u + 3u + k], free);
+    }
+    var busy = ncon[env] > 0u;
+    for (var i = 0u; i < nv; i++) {
+        busy = busy || leaves_range(i, h);
+    }
+    if busy {
+        constrain(env, h);
     }
 
     for (var i = 0u; i < nv; i++) {

@@ -367,20 +367,6 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
             gpu.write(&s.ik_goal, &goal_at(from + (to - from) * step as f32 / steps as f32));
             sim.reach(&s, closed);
             sim.physics(&s);
-            if std::env::var("DEBUG_ENV").is_ok() && (k >= 2) && step % 20 == 0 {
-                let e: usize = std::env::var("DEBUG_ENV").unwrap().parse().unwrap();
-                let c: Vec<Contact> = gpu.read(&s.contacts).unwrap();
-                let nc: Vec<u32> = gpu.read(&s.ncon).unwrap();
-                let (bp, bv) = read(&sim, &s);
-                let q: Vec<f32> = gpu.read(&s.qpos).unwrap();
-                sim.forward(&s);
-                let xp: Vec<f32> = gpu.read(&s.xpos).unwrap();
-                let hz = xp[(e * m.n_body() + m.hand) * 3 + 2];
-                println!("phase {k} step {step}: hand z {hz} box {:?} vel {:?} fingers {:?} ncon {}", &bp[e * 7..e * 7 + 7], &bv[e * 6..e * 6 + 6], &q[e * 9 + 7..e * 9 + 9], nc[e]);
-                for con in &c[e * MAX_CON..][..nc[e] as usize] {
-                    println!("   {:?} {:?} a {} b {}", con.pos, con.normal, con.body_a, con.body_b);
-                }
-            }
             if k == 4 {
                 top = top.iter().zip(height()).map(|(a, b)| a.max(b)).collect();
             }

@@ -111,9 +111,11 @@ pub fn collide(bodies: &[Body], geoms: &[Geom], opt: &Opt, nq: usize, qpos: &[f3
                         f.add(p, d, scale(n, -1.0), mu_box, CON_BOX, b);
                     }
                 }
-                for k in 0..8 {
-                    let p = corner(gc, gr, size, k);
-                    f.add(p, p[2], up, opt.friction, CON_GROUND, b);
+                if gc[2] < length(size) + MARGIN {
+                    for k in 0..8 {
+                        let p = corner(gc, gr, size, k);
+                        f.add(p, p[2], up, opt.friction, CON_GROUND, b);
+                    }
                 }
             } else {
                 let radius = size[0];
@@ -126,7 +128,8 @@ pub fn collide(bodies: &[Body], geoms: &[Geom], opt: &Opt, nq: usize, qpos: &[f3
                         sphere_box(&mut f, add(gc, axis), radius, bc, br, bx.half, mu_box, b);
                     }
                 }
-                for k in 0..if half == 0.0 { 1 } else { 2 } {
+                let near_ground = gc[2] < half + radius + MARGIN;
+                for k in (0..if half == 0.0 { 1 } else { 2 }).filter(|_| near_ground) {
                     let s = add(gc, scale(axis, if k == 1 { 1.0 } else { -1.0 }));
                     f.add(sub(s, scale(up, radius)), s[2] - radius, up, opt.friction, CON_GROUND, b);
                 }

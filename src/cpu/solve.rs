@@ -6,6 +6,7 @@ use super::tree::Tree;
 use crate::model::gpu::{Body, CON_BOX, Contact, Dof, FreeBox, MAX_CON, Opt};
 
 const ITERS: usize = 16;
+const IMPEDANCE: f32 = 0.9;
 const RECOVERY: f32 = 0.2;
 
 fn mul3(a: V3, b: V3) -> V3 {
@@ -30,6 +31,7 @@ struct Row {
     j: Vec<f32>,
     c: Vec<f32>,
     a: f32,
+    r: f32,
     rhs: f32,
     lambda: f32,
     mu: f32,
@@ -47,7 +49,7 @@ struct Rows<'a> {
 }
 
 impl Rows<'_> {
-    fn finish(&mut self, j: Vec<f32>, friction: bool, rhs: f32, mu: f32) {
+    fn finish(&mut self, j: Vec<f32>, friction: bool, rhs: f32, mu: f32, soft: bool) {
         let nv = self.nv;
         let mut c = j.clone();
         chol_solve(self.l, nv, &mut c[..nv]);
@@ -60,7 +62,8 @@ impl Rows<'_> {
         for k in 0..nv + 6 {
             a += j[k] * c[k];
         }
-        self.rows.push(Row { j, c, a: a.max(1e-12), rhs, lambda: 0.0, mu, friction });
+        let r = if soft { a * (1.0 - IMPEDANCE) / IMPEDANCE } else { 0.0 };
+        self.rows.push(Row { j, c, a: a.max(1e-12) + r, r, rhs, lambda: 0.0, mu, friction });
     }
 
     /// add_point: sign * (velocity of point p of `who` along d) into j.
@@ -141,7 +144,7 @@ pub fn solve(
                 let e = s * (if lower { rg[0] } else { rg[1] } - q[i]);
                 let mut j = vec![0.0; nv + 6];
                 j[i] = s;
-                rows.finish(j, false, e / h * if e > 0.0 { RECOVERY } else { 1.0 }, 0.0);
+                rows.finish(j, false, e / h * if e > 0.0 { RECOVERY } else { 1.0 }, 0.0, false);
             }
         }
 
@@ -167,9 +170,9 @@ pub fn solve(
                 .collect();
             let dist = con.pos[3];
             let [jn, j1, j2]: [Vec<f32>; 3] = js.try_into().expect("three directions");
-            rows.finish(jn, false, if dist >= 0.0 { -dist / h } else { -RECOVERY * dist / h }, 0.0);
-            rows.finish(j1, true, 0.0, con.normal[3]);
-            rows.finish(j2, true, 0.0, con.normal[3]);
+            rows.finish(jn, false, if dist >= 0.0 { -dist / h } else { -RECOVERY * dist / h }, 0.0, true);
+            rows.finish(j1, true, 0.0, con.normal[3], false);
+            rows.finish(j2, true, 0.0, con.normal[3], false);
         }
 
         let rs = &mut rows.rows;
@@ -177,7 +180,8 @@ pub fn solve(
             let mut r = 0;
             while r < rs.len() {
                 if rs[r].friction {
-                    let mut l = [rs[r].lambda - row_dot(&rs[r], &v) / rs[r].a, rs[r + 1].lambda - row_dot(&rs[r + 1], &v) / rs[r + 1].a];
+                    let step = |row: &Row| row.lambda - (row_dot(row, &v) + row.r * row.lambda) / row.a;
+                    let mut l = [step(&rs[r]), step(&rs[r + 1])];
                     let limit = rs[r].mu * rs[r - 1].lambda;
                     let len = (l[0] * l[0] + l[1] * l[1]).sqrt();
                     if len > limit {
@@ -189,7 +193,7 @@ pub fn solve(
                     rs[r + 1].lambda = l[1];
                     r += 2;
                 } else {
-                    let l = (rs[r].lambda - (row_dot(&rs[r], &v) - rs[r].rhs) / rs[r].a).max(0.0);
+                    let l = (rs[r].lambda - (row_dot(&rs[r], &v) - rs[r].rhs + rs[r].r * rs[r].lambda) / rs[r].a).max(0.0);
                     row_apply(&rs[r], &mut v, l - rs[r].lambda);
                     rs[r].lambda = l;
                     r += 1;

@@ -22,6 +22,7 @@ impl Sim {
                 &s.box_vel,
                 &s.contacts,
                 &s.ncon,
+                &s.efc,
             ],
         );
     }

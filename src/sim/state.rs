@@ -14,6 +14,7 @@
 //! | qld          | (n_env, nv, nv)    | Cholesky factor of M + h(D + Kv), lower         |            |
 //! | contacts     | (n_env, MAX_CON)   | Contact: point, gap, normal, friction, bodies   | m          |
 //! | ncon         | (n_env) u32        | valid entries of contacts                      |            |
+//! | efc          | (n_env, nv + 3 MAX_CON, 2, nv + 6) | the solver's scratch: rows' J, M^-1 J^T |    |
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
 //! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
@@ -43,6 +44,7 @@ pub struct State {
     pub qld: Handle,
     pub contacts: Handle,
     pub ncon: Handle,
+    pub(super) efc: Handle,
     pub ik_goal: Handle,
     pub ik_solution: Handle,
     pub ik_converged: Handle,
@@ -84,6 +86,7 @@ impl State {
             qld: zeros(n_env * nv * nv),
             contacts: gpu.upload(&vec![Contact::zeroed(); n_env * MAX_CON]),
             ncon: gpu.upload(&vec![0u32; n_env]),
+            efc: zeros(n_env * (nv + 3 * MAX_CON) * 2 * (nv + 6)),
             ik_goal: zeros(n_env * 7),
             ik_solution: zeros(n_env * nq),
             ik_converged: zeros(n_env),
