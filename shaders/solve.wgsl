@@ -5,7 +5,7 @@
 // Each constraint is a row J of the velocity vector (arm qvel, then box linear and angular velocity,
 // world). The unconstrained velocity is dynamics.wgsl's; its implicit mass matrix M + h(D + Kv)
 // (factored there) and the box's mass and inertia give each row's response M^-1 J^T. Projected
-// Gauss-Seidel, ITERS sweeps, on impulses:
+// Gauss-Seidel on impulses, ITERS sweeps at most:
 // - joint limit (one per dof leaving its range): J qvel >= the velocity that stops at the limit, or
 //   removes RECOVERY of a violation per substep;
 // - contact normal: relative velocity along the normal >= -gap / h when apart (speculative: it may
@@ -31,7 +31,7 @@
 // | 10      | box_vel     | (n_env, 6)       | linear, then angular velocity, world (in, out)    | m/s, rad/s |
 // | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
-// | 13      | efc         | (n_env, nv + 3 MAX_CON, 2, nv + 6) | scratch: each row's J, M^-1 J^T |            |
+// | 13      | efc         | (nv + 3 MAX_CON, 2, nv + 6, n_env) | scratch: rows' J, M^-1 J^T     |            |
 
 //!include shared/tree.wgsl
 //!include shared/linalg.wgsl
@@ -50,6 +50,8 @@
 @group(0) @binding(13) var<storage, read_write> efc: array<f32>;
 
 const ITERS: u32 = 16u;
+// A sweep that changes no velocity by more than this (m/s, rad/s) ends the solve early.
+const CONVERGED: f32 = 1e-5;
 // Contact normals are soft, as MuJoCo's constraints: each normal impulse is regularised by
 // R = A (1 - d) / d (A its effective inverse mass, d the impedance), which spreads a load evenly
 // over the points of a face instead of wherever Gauss-Seidel happens to put it (a pad pressed on
@@ -64,7 +66,11 @@ const ROW_FRICTION: u32 = 1u; // with the next row: |lambda| <= mu * lambda of t
 
 // The rows of this environment's solve. J and M^-1 J^T live in the efc buffer (a GPU thread has
 // little fast memory, and WGSL would zero-fill a private array of this size on every launch).
-var<private> efc_base: u32;                  // this environment's first slot in efc
+var<private> env_id: u32;
+// Copies of dims' nv + 6 and n_env: storage may alias, so the compiler would reload them at
+// every access.
+var<private> efc_width: u32;
+var<private> efc_envs: u32;
 var<private> row_a: array<f32, MAX_ROW>;     // J M^-1 J^T + row_r
 var<private> row_r: array<f32, MAX_ROW>;     // regularisation (softness)
 var<private> row_rhs: array<f32, MAX_ROW>;
@@ -73,13 +79,18 @@ var<private> row_mu: array<f32, MAX_ROW>;
 var<private> row_kind: array<u32, MAX_ROW>;
 var<private> n_row: u32;
 
-// Slot k of row r's J (its M^-1 J^T follows at + nvt).
-fn jslot(r: u32, k: u32) -> u32 {
-    return efc_base + r * 2u * nvt + k;
+// Slot k of row r's J, and of its M^-1 J^T. Environments are the fastest index, so that
+// neighbouring threads read neighbouring words.
+fn j_at(r: u32, k: u32) -> u32 {
+    return efc_envs + (2u * r) * efc_width + k;
+}
+
+fn c_at(r: u32, k: u32) -> u32 {
+    return efc_envs + (2u * r + 1u) * efc_width + k;
 }
 
 var<private> vel: array<f32, 22>;  // MAX_DOF + 6: arm, then box
-var<private> nvt: u32;
+var<private> nvt: u32; // velocity slots in use: the arm's, then the box's 6 where it is free
 var<private> box: FreeBox;
 var<private> box_c: vec3<f32>;
 var<private> box_q: vec4<f32>;
@@ -96,20 +107,20 @@ fn inertia_solve(r: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
 fn row_dot_vel(r: u32) -> f32 {
     var s = 0.0;
     for (var k = 0u; k < nvt; k++) {
-        s += efc[jslot(r, k)] * vel[k];
+        s += efc[j_at(r, k)] * vel[k];
     }
     return s;
 }
 
 fn row_apply(r: u32, dl: f32) {
     for (var k = 0u; k < nvt; k++) {
-        vel[k] += efc[jslot(r, k) + nvt] * dl;
+        vel[k] += efc[c_at(r, k)] * dl;
     }
 }
 
 fn clear_row(r: u32) {
     for (var k = 0u; k < nvt; k++) {
-        efc[jslot(r, k)] = 0.0;
+        efc[j_at(r, k)] = 0.0;
     }
 }
 
@@ -118,24 +129,25 @@ fn finish_row(kind: u32, rhs: f32, mu: f32, soft: bool) {
     let r = n_row;
     let nv = n_dof();
     for (var i = 0u; i < nv; i++) {
-        lin_x[i] = efc[jslot(r, i)];
+        lin_x[i] = efc[j_at(r, i)];
     }
     chol_solve(nv);
     for (var i = 0u; i < nv; i++) {
-        efc[jslot(r, i) + nvt] = lin_x[i];
+        efc[c_at(r, i)] = lin_x[i];
     }
-    let jv = vec3<f32>(efc[jslot(r, nv)], efc[jslot(r, nv + 1u)], efc[jslot(r, nv + 2u)]);
-    let jw = vec3<f32>(efc[jslot(r, nv + 3u)], efc[jslot(r, nv + 4u)], efc[jslot(r, nv + 5u)]);
-    let free = f32(box.free != 0u);
-    let cv = jv * (free / box.mass);
-    let cw = inertia_solve(box_q, box.inertia, jw) * free;
-    for (var k = 0u; k < 3u; k++) {
-        efc[jslot(r, nv + k) + nvt] = cv[k];
-        efc[jslot(r, nv + 3u + k) + nvt] = cw[k];
+    if box.free != 0u {
+        let jv = vec3<f32>(efc[j_at(r, nv)], efc[j_at(r, nv + 1u)], efc[j_at(r, nv + 2u)]);
+        let jw = vec3<f32>(efc[j_at(r, nv + 3u)], efc[j_at(r, nv + 4u)], efc[j_at(r, nv + 5u)]);
+        let cv = jv / box.mass;
+        let cw = inertia_solve(box_q, box.inertia, jw);
+        for (var k = 0u; k < 3u; k++) {
+            efc[c_at(r, nv + k)] = cv[k];
+            efc[c_at(r, nv + 3u + k)] = cw[k];
+        }
     }
     var a = 0.0;
     for (var k = 0u; k < nvt; k++) {
-        a += efc[jslot(r, k)] * efc[jslot(r, k) + nvt];
+        a += efc[j_at(r, k)] * efc[c_at(r, k)];
     }
     let reg = select(0.0, a * (1.0 - IMPEDANCE) / IMPEDANCE, soft);
     row_a[r] = max(a, 1e-12) + reg;
@@ -150,15 +162,15 @@ fn finish_row(kind: u32, rhs: f32, mu: f32, soft: bool) {
 // Adds sign * (velocity of point p of body `who` along d) to row r's J.
 fn add_point(r: u32, who: i32, p: vec3<f32>, d: vec3<f32>, sign: f32) {
     let nv = n_dof();
-    if who == CON_BOX {
+    if who == CON_BOX && box.free != 0u {
         let t = cross(p - box_c, d);
         for (var k = 0u; k < 3u; k++) {
-            efc[jslot(r, nv + k)] += sign * d[k];
-            efc[jslot(r, nv + 3u + k)] += sign * t[k];
+            efc[j_at(r, nv + k)] += sign * d[k];
+            efc[j_at(r, nv + 3u + k)] += sign * t[k];
         }
     } else if who >= 0 {
         for (var i = 0u; i < nv; i++) {
-            efc[jslot(r, i)] += sign * dot(jlin[i], d);
+            efc[j_at(r, i)] += sign * dot(jlin[i], d);
         }
     }
 }
@@ -184,7 +196,7 @@ fn constrain(env: u32, h: f32) {
             let s = select(-1.0, 1.0, lower);
             let e = s * (select(rg.y, rg.x, lower) - q[i]); // > 0: already past the limit
             clear_row(n_row);
-            efc[jslot(n_row, i)] = s;
+            efc[j_at(n_row, i)] = s;
             finish_row(ROW_BOUND, e / h * select(1.0, RECOVERY, e > 0.0), 0.0, false);
         }
     }
@@ -213,6 +225,7 @@ fn constrain(env: u32, h: f32) {
     }
 
     for (var it = 0u; it < ITERS; it++) {
+        var change = 0.0; // the largest velocity change of this sweep
         var r = 0u;
         loop {
             if r >= n_row {
@@ -225,17 +238,24 @@ fn constrain(env: u32, h: f32) {
                 if len > limit {
                     l *= limit / len;
                 }
-                row_apply(r, l.x - row_lambda[r]);
-                row_apply(r + 1u, l.y - row_lambda[r + 1u]);
+                let dl = l - vec2<f32>(row_lambda[r], row_lambda[r + 1u]);
+                row_apply(r, dl.x);
+                row_apply(r + 1u, dl.y);
+                change = max(change, max(abs(dl.x) * row_a[r], abs(dl.y) * row_a[r + 1u]));
                 row_lambda[r] = l.x;
                 row_lambda[r + 1u] = l.y;
                 r += 2u;
             } else {
                 let l = max(row_lambda[r] - (row_dot_vel(r) - row_rhs[r] + row_r[r] * row_lambda[r]) / row_a[r], 0.0);
-                row_apply(r, l - row_lambda[r]);
+                let dl = l - row_lambda[r];
+                row_apply(r, dl);
+                change = max(change, abs(dl) * row_a[r]);
                 row_lambda[r] = l;
                 r += 1u;
             }
+        }
+        if change < CONVERGED {
+            break;
         }
     }
 }
@@ -247,8 +267,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let nv = n_dof();
-    nvt = nv + 6u;
-    efc_base = env * (nv + 3u * MAX_CON) * 2u * nvt;
+    env_id = env;
+    efc_width = nv + 6u;
+    efc_envs = env * (nv + 3u * MAX_CON) * 2u * efc_width;
+    nvt = nv + select(0u, 6u, boxes[env].free != 0u);
     let h = opt.timestep;
     for (var i = 0u; i < nv; i++) {
         q[i] = qpos[env * dims.nq + i];

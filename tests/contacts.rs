@@ -323,9 +323,9 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     let goal_at = |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], grasp_z + dz].into_iter().chain(down(*yaw))).collect() };
     gpu.write(&s.ik_goal, &goal_at(0.15));
     // From home, the damped least squares run into joint 4's limit for boxes near the base (the
-    // poses are reachable on another branch): those start again from random configurations, as
-    // IK with restarts does; each environment keeps its best solution (position error in m plus
-    // rotation error in rad).
+    // poses are reachable on another branch): those start again, alternately from the solution of
+    // the nearest solved goal and from a random configuration, as IK with restarts does; each
+    // environment keeps its best solution (position error in m plus rotation error in rad).
     let nq = m.nq;
     let goal = goal_at(0.15);
     let error = |i: usize, q: &[f32]| -> f32 {
@@ -349,8 +349,19 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
                 start[i * nq..][..nq].copy_from_slice(&sol[i * nq..][..nq]);
             }
         }
-        let restart = common::random_qpos(m, n, 1000 + round);
-        let q: Vec<f32> = (0..n).flat_map(|i| if best[i] < 2e-3 { &start[i * nq..][..nq] } else { &restart[i * nq..][..nq] }.to_vec()).collect();
+        let random = common::random_qpos(m, n, 1000 + round);
+        let solved: Vec<usize> = (0..n).filter(|&i| best[i] < 2e-3).collect();
+        let near = |i: usize| -> usize {
+            let d = |j: usize| (0..3).map(|k| (goal[i * 7 + k] - goal[j * 7 + k]).powi(2)).sum::<f32>() + (spots[i].1 - spots[j].1).powi(2) * 0.01;
+            *solved.iter().min_by(|&&a, &&b| d(a).total_cmp(&d(b))).unwrap_or(&i)
+        };
+        let q: Vec<f32> = (0..n)
+            .flat_map(|i| match (best[i] < 2e-3, round % 2) {
+                (true, _) => start[i * nq..][..nq].to_vec(),
+                (false, 0) => start[near(i) * nq..][..nq].to_vec(),
+                (false, _) => random[i * nq..][..nq].to_vec(),
+            })
+            .collect();
         s.set_qpos(gpu, &q);
     }
     let worst = best.iter().fold(0f32, |a, &b| a.max(b));

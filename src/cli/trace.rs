@@ -10,7 +10,8 @@
 //! ```
 //!
 //! `steps[0]` is the initial state, then one entry per control step. Extra keys are allowed in and out.
-//! The box is fixed unless `box_free` (then a free body on the ground; no contact with the arm yet);
+//! The box is fixed unless `box_free` (then a free body); the arm touches it and the ground unless the
+//! config's `sim.contacts` is false;
 //! `box_size` (full extents, m) defaults to the config's, `box_mass` to its density times the volume.
 
 use crate::config::{Config, TaskConfig};
@@ -38,7 +39,7 @@ OUT = {\"envs\": [{\"hand_jacobian\": [[9] x 6, linear rows first],
                  \"steps\": [{\"qpos\": [9], \"qvel\": [9], \"links\": {NAME: {\"pos\": [3], \"quat\": [4]}}}, ...]}, ...]}
 NAME: hand, left_finger, right_finger, box (its centre). steps[0] is the initial state, then one entry
 per ctrl row (the PD joint targets of one control step). The box is fixed unless box_free (a free body
-on the ground); box_size (full extents) defaults to the config's, box_mass to its density x volume.
+on the ground); contacts as the config's sim.contacts; box_size (full extents) defaults to the config's, box_mass to its density x volume.
 Metres, radians, kilograms, quaternions (w, x, y, z).";
 
 /// The box's pose when the input gives none: the centre of the reset distribution, lying face down.

@@ -6,6 +6,8 @@ use super::tree::Tree;
 use crate::model::gpu::{Body, CON_BOX, Contact, Dof, FreeBox, MAX_CON, Opt};
 
 const ITERS: usize = 16;
+const CONVERGED: f32 = 1e-5;
+/// Contact normals are soft (R = A (1 - d) / d); friction and limits hard.
 const IMPEDANCE: f32 = 0.9;
 const RECOVERY: f32 = 0.2;
 
@@ -177,6 +179,7 @@ pub fn solve(
 
         let rs = &mut rows.rows;
         for _ in 0..ITERS {
+            let mut change = 0f32;
             let mut r = 0;
             while r < rs.len() {
                 if rs[r].friction {
@@ -187,17 +190,24 @@ pub fn solve(
                     if len > limit {
                         l = l.map(|x| x * (limit / len));
                     }
-                    row_apply(&rs[r], &mut v, l[0] - rs[r].lambda);
-                    row_apply(&rs[r + 1], &mut v, l[1] - rs[r + 1].lambda);
+                    let dl = [l[0] - rs[r].lambda, l[1] - rs[r + 1].lambda];
+                    row_apply(&rs[r], &mut v, dl[0]);
+                    row_apply(&rs[r + 1], &mut v, dl[1]);
+                    change = change.max((dl[0].abs() * rs[r].a).max(dl[1].abs() * rs[r + 1].a));
                     rs[r].lambda = l[0];
                     rs[r + 1].lambda = l[1];
                     r += 2;
                 } else {
                     let l = (rs[r].lambda - (row_dot(&rs[r], &v) - rs[r].rhs + rs[r].r * rs[r].lambda) / rs[r].a).max(0.0);
-                    row_apply(&rs[r], &mut v, l - rs[r].lambda);
+                    let dl = l - rs[r].lambda;
+                    row_apply(&rs[r], &mut v, dl);
+                    change = change.max(dl.abs() * rs[r].a);
                     rs[r].lambda = l;
                     r += 1;
                 }
+            }
+            if change < CONVERGED {
+                break;
             }
         }
 
