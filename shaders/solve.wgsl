@@ -77,6 +77,8 @@ var<private> row_rhs: array<f32, MAX_ROW>;
 var<private> row_lambda: array<f32, MAX_ROW>;
 var<private> row_mu: array<f32, MAX_ROW>;
 var<private> row_kind: array<u32, MAX_ROW>;
+var<private> row_lo: array<u32, MAX_ROW>;      // J's nonzero slots: lo..hi
+var<private> row_hi: array<u32, MAX_ROW>;
 var<private> n_row: u32;
 
 // Slot k of row r's J, and of its M^-1 J^T. Environments are the fastest index, so that
@@ -106,14 +108,14 @@ fn inertia_solve(r: vec4<f32>, inertia: vec3<f32>, x: vec3<f32>) -> vec3<f32> {
 
 fn row_dot_vel(r: u32) -> f32 {
     var s = 0.0;
-    for (var k = 0u; k < nvt; k++) {
+    for (var k = row_lo[r]; k < row_hi[r]; k++) {
         s += efc[j_at(r, k)] * vel[k];
     }
     return s;
 }
 
 fn row_apply(r: u32, dl: f32) {
-    for (var k = 0u; k < nvt; k++) {
+    for (var k = row_lo[r]; k < row_hi[r]; k++) {
         vel[k] += efc[c_at(r, k)] * dl;
     }
 }
@@ -124,18 +126,24 @@ fn clear_row(r: u32) {
     }
 }
 
-// Row n gets its J (already in j), response, effective mass and softness; then n++.
-fn finish_row(kind: u32, rhs: f32, mu: f32, soft: bool) {
+// Row n_row gets its J (already in efc), response, effective mass and softness; then n_row++.
+// Its J is zero outside slots lo..hi (a row without the arm starts at nv, one without the free box
+// ends there): those slots are skipped, which changes no result, as they would only add zeros.
+fn finish_row(kind: u32, rhs: f32, mu: f32, soft: bool, lo: u32, hi: u32) {
     let r = n_row;
     let nv = n_dof();
-    for (var i = 0u; i < nv; i++) {
-        lin_x[i] = efc[j_at(r, i)];
+    row_lo[r] = lo;
+    row_hi[r] = hi;
+    if lo == 0u {
+        for (var i = 0u; i < nv; i++) {
+            lin_x[i] = efc[j_at(r, i)];
+        }
+        chol_solve(nv);
+        for (var i = 0u; i < nv; i++) {
+            efc[c_at(r, i)] = lin_x[i];
+        }
     }
-    chol_solve(nv);
-    for (var i = 0u; i < nv; i++) {
-        efc[c_at(r, i)] = lin_x[i];
-    }
-    if box.free != 0u {
+    if hi > nv {
         let jv = vec3<f32>(efc[j_at(r, nv)], efc[j_at(r, nv + 1u)], efc[j_at(r, nv + 2u)]);
         let jw = vec3<f32>(efc[j_at(r, nv + 3u)], efc[j_at(r, nv + 4u)], efc[j_at(r, nv + 5u)]);
         let cv = jv / box.mass;
@@ -146,7 +154,7 @@ fn finish_row(kind: u32, rhs: f32, mu: f32, soft: bool) {
         }
     }
     var a = 0.0;
-    for (var k = 0u; k < nvt; k++) {
+    for (var k = lo; k < hi; k++) {
         a += efc[j_at(r, k)] * efc[c_at(r, k)];
     }
     let reg = select(0.0, a * (1.0 - IMPEDANCE) / IMPEDANCE, soft);
@@ -197,7 +205,7 @@ fn constrain(env: u32, h: f32) {
             let e = s * (select(rg.y, rg.x, lower) - q[i]); // > 0: already past the limit
             clear_row(n_row);
             efc[j_at(n_row, i)] = s;
-            finish_row(ROW_BOUND, e / h * select(1.0, RECOVERY, e > 0.0), 0.0, false);
+            finish_row(ROW_BOUND, e / h * select(1.0, RECOVERY, e > 0.0), 0.0, false, 0u, nv);
         }
     }
 
@@ -219,9 +227,11 @@ fn constrain(env: u32, h: f32) {
             add_point(n_row + d, con.body_a, p, dirs[d], -1.0);
         }
         let dist = con.pos.w;
-        finish_row(ROW_BOUND, select(-RECOVERY * dist / h, -dist / h, dist >= 0.0), 0.0, true);
-        finish_row(ROW_FRICTION, 0.0, con.normal.w, false);
-        finish_row(ROW_FRICTION, 0.0, con.normal.w, false);
+        let lo = select(nv, 0u, con.body_b >= 0);
+        let hi = select(nv, nvt, con.body_a == CON_BOX || con.body_b == CON_BOX);
+        finish_row(ROW_BOUND, select(-RECOVERY * dist / h, -dist / h, dist >= 0.0), 0.0, true, lo, hi);
+        finish_row(ROW_FRICTION, 0.0, con.normal.w, false, lo, hi);
+        finish_row(ROW_FRICTION, 0.0, con.normal.w, false, lo, hi);
     }
 
     for (var it = 0u; it < ITERS; it++) {
