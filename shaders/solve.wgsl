@@ -11,8 +11,8 @@
 // - contact normal: relative velocity along the normal >= -gap / h when apart (speculative: it may
 //   close the gap this substep but not cross it), >= RECOVERY depth / h when penetrating;
 // - contact friction: two tangent rows in a circular cone |lambda_t| <= mu lambda_n.
-// These are hard constraints with a fixed recovery rate rather than MuJoCo's soft impedance, and
-// start cold each substep. Then qpos += h qvel, and the free box moves semi-implicitly with its
+// Limits and friction are hard, contact normals soft (IMPEDANCE); depth is recovered at a fixed
+// rate rather than by MuJoCo's spring-damper reference, and every solve starts cold. Then qpos += h qvel, and the free box moves semi-implicitly with its
 // angular momentum kept through the rotation (so a tumbling box gains no energy). A fixed box has
 // infinite mass: it never moves.
 //
@@ -31,7 +31,7 @@
 // | 10      | box_vel     | (n_env, 6)       | linear, then angular velocity, world (in, out)    | m/s, rad/s |
 // | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
-// | 13      | efc         | (nv + 3 MAX_CON, 2, nv + 6, n_env) | scratch: rows' J, M^-1 J^T     |            |
+// | 13      | efc         | (n_env, nv + 3 MAX_CON, 2, nv + 6) | scratch: rows' J, M^-1 J^T     |            |
 
 //!include shared/tree.wgsl
 //!include shared/linalg.wgsl
@@ -66,11 +66,10 @@ const ROW_FRICTION: u32 = 1u; // with the next row: |lambda| <= mu * lambda of t
 
 // The rows of this environment's solve. J and M^-1 J^T live in the efc buffer (a GPU thread has
 // little fast memory, and WGSL would zero-fill a private array of this size on every launch).
-var<private> env_id: u32;
-// Copies of dims' nv + 6 and n_env: storage may alias, so the compiler would reload them at
-// every access.
+// A row's width (nv + 6) and this environment's first slot, kept here: storage may alias, so the
+// compiler would reload dims at every access.
 var<private> efc_width: u32;
-var<private> efc_envs: u32;
+var<private> efc_base: u32;
 var<private> row_a: array<f32, MAX_ROW>;     // J M^-1 J^T + row_r
 var<private> row_r: array<f32, MAX_ROW>;     // regularisation (softness)
 var<private> row_rhs: array<f32, MAX_ROW>;
@@ -81,14 +80,13 @@ var<private> row_lo: array<u32, MAX_ROW>;      // J's nonzero slots: lo..hi
 var<private> row_hi: array<u32, MAX_ROW>;
 var<private> n_row: u32;
 
-// Slot k of row r's J, and of its M^-1 J^T. Environments are the fastest index, so that
-// neighbouring threads read neighbouring words.
+// Slot k of row r's J, and of its M^-1 J^T.
 fn j_at(r: u32, k: u32) -> u32 {
-    return efc_envs + (2u * r) * efc_width + k;
+    return efc_base + (2u * r) * efc_width + k;
 }
 
 fn c_at(r: u32, k: u32) -> u32 {
-    return efc_envs + (2u * r + 1u) * efc_width + k;
+    return efc_base + (2u * r + 1u) * efc_width + k;
 }
 
 var<private> vel: array<f32, 22>;  // MAX_DOF + 6: arm, then box
@@ -277,9 +275,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let nv = n_dof();
-    env_id = env;
     efc_width = nv + 6u;
-    efc_envs = env * (nv + 3u * MAX_CON) * 2u * efc_width;
+    efc_base = env * (nv + 3u * MAX_CON) * 2u * efc_width;
     nvt = nv + select(0u, 6u, boxes[env].free != 0u);
     let h = opt.timestep;
     for (var i = 0u; i < nv; i++) {

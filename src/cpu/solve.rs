@@ -1,4 +1,5 @@
-//! Twin of shaders/solve.wgsl: joint limits and contacts solved together, then the step.
+//! Twin of shaders/solve.wgsl: joint limits and contacts solved together, then the step. Rows are
+//! dense here; the shader skips the slots where J is zero, which gives the same numbers.
 
 use super::linalg::chol_solve;
 use super::math::{V3, Q, add, cross, dot, quat_conj, quat_mul, quat_normalize, quat_rotate, scale, sub};
