@@ -42,7 +42,7 @@ fn physics(c: &mut Criterion) {
     g.bench_function(BenchmarkId::new("cpu_twin_physics", n), |b| {
         b.iter(|| {
             for _ in 0..sim.substeps {
-                p.substep(m, &geoms, &sim.opt);
+                p.substep(m, &geoms, &sim.opt, sim.contacts);
             }
         })
     });

@@ -6,19 +6,19 @@
 // to that velocity and steps qpos.
 // CPU twin: src/cpu/dynamics.rs. Dispatcher: src/sim/dynamics.rs.
 //
-// | binding | name      | shape           | meaning                                   | unit        |
-// |---------|-----------|-----------------|-------------------------------------------|-------------|
-// | 0       | dims      | Dims            | n_env, n_body, nq, nv                     |             |
-// | 1       | bodies    | (n_body) Body   | the model                                 |             |
-// | 2       | dofs      | (nv) Dof        | limits, armature, damping, PD gains       |             |
-// | 3       | opt       | Opt             | gravity, substep                          | m/s^2, s    |
-// | 4       | qpos      | (n_env, nq)     | joint positions (in)                      | rad, m      |
-// | 5       | qvel      | (n_env, nv)     | joint velocities (in)                     | rad/s, m/s  |
-// | 6       | ctrl      | (n_env, nv)     | PD position targets (in)                  | rad, m      |
-// | 7       | qm        | (n_env, nv, nv) | mass matrix incl. armature, at the input  | kg m^2, kg  |
-// | 8       | qfrc_bias | (n_env, nv)     | bias forces at the input state (out)      | N m, N      |
-// | 9       | qvel_smooth | (n_env, nv)   | the new velocity without constraints (out) | rad/s, m/s |
-// | 10      | qld       | (n_env, nv, nv) | Cholesky factor of M + h(D + Kv), lower (out) |          |
+// | binding | name        | shape           | meaning                                       | unit       |
+// |---------|-------------|-----------------|-----------------------------------------------|------------|
+// | 0       | dims        | Dims            | n_env, n_body, nq, nv                         |            |
+// | 1       | bodies      | (n_body) Body   | the model                                     |            |
+// | 2       | dofs        | (nv) Dof        | limits, armature, damping, PD gains           |            |
+// | 3       | opt         | Opt             | gravity, substep                              | m/s^2, s   |
+// | 4       | qpos        | (n_env, nq)     | joint positions (in)                          | rad, m     |
+// | 5       | qvel        | (n_env, nv)     | joint velocities (in)                         | rad/s, m/s |
+// | 6       | ctrl        | (n_env, nv)     | PD position targets (in)                      | rad, m     |
+// | 7       | qm          | (n_env, nv, nv) | mass matrix incl. armature, at the input      | kg m^2, kg |
+// | 8       | qfrc_bias   | (n_env, nv)     | bias forces at the input state (out)          | N m, N     |
+// | 9       | qvel_smooth | (n_env, nv)     | the new velocity without constraints (out)    | rad/s, m/s |
+// | 10      | qld         | (n_env, nv, nv) | Cholesky factor of M + h(D + Kv), lower (out) |            |
 
 //!include shared/tree.wgsl
 //!include shared/linalg.wgsl

@@ -129,7 +129,7 @@ fn contact_solve_matches_cpu_twin() {
     sim.collide(&s);
     sim.gpu.write(&s.qvel, &vec![f32::NAN; p.qvel.len()]);
     sim.solve(&s);
-    p.substep(&sim.model, &sim.model.moving_collision_geoms(), &sim.opt);
+    p.substep(&sim.model, &sim.model.moving_collision_geoms(), &sim.opt, sim.contacts);
     let read = |b| -> Vec<f32> { sim.gpu.read(b).unwrap() };
     let (gq, gv, gp, gw) = (read(&s.qpos), read(&s.qvel), read(&s.box_pose), read(&s.box_vel));
     let nv = sim.model.nv;

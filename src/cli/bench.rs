@@ -190,7 +190,7 @@ fn cpu_twin(sim: &Sim, qpos: &[f32], ctrl: &[f32], max_steps: usize, budget: Dur
     let mut steps = 0;
     while steps < max_steps && (steps == 0 || t0.elapsed() < budget) {
         for _ in 0..sim.substeps {
-            p.substep(m, &geoms, &sim.opt);
+            p.substep(m, &geoms, &sim.opt, sim.contacts);
         }
         cpu::kinematics::kinematics(&m.bodies, m.nq, &p.qpos, &mut xpos, &mut xquat);
         cpu::jacobian::jacobian(&m.bodies, nv, m.hand, &xpos, &xquat, &mut jac);

@@ -1,14 +1,10 @@
 //! Twin of shaders/collide.wgsl: the contacts of every environment, same pairs, same order.
 
-use super::math::{V3, Q, add, dot, quat_conj, quat_mul, quat_rotate, scale, sub};
+use super::math::{V3, Q, add, length, quat_conj, quat_mul, quat_rotate, scale, sub};
 use super::tree::{Tree, xyz};
 use crate::model::gpu::{Body, CON_BOX, CON_GROUND, Contact, FreeBox, GEOM_BOX, GEOM_COLLIDE, GEOM_SPHERE, Geom, MAX_CON, Opt};
 
 const MARGIN: f32 = 0.002;
-
-pub fn length(a: V3) -> f32 {
-    dot(a, a).sqrt()
-}
 
 /// WGSL's sign: -1, 0 or 1.
 fn sign(x: f32) -> f32 {

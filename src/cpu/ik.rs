@@ -1,7 +1,7 @@
 //! Twins of shaders/shared/dls.wgsl, shaders/ik.wgsl and shaders/ik_solve.wgsl.
 
 use super::linalg::{chol_factor, chol_solve};
-use super::math::{V3, dot, quat_conj, quat_mul, quat_normalize};
+use super::math::{V3, dot, length, quat_conj, quat_mul, quat_normalize};
 use super::tree::Tree;
 use crate::model::gpu::{Body, Dof, IkOpt};
 
@@ -73,12 +73,8 @@ pub fn rotation_error(want: [f32; 4], cur: [f32; 4]) -> V3 {
     [e[1] * k, e[2] * k, e[3] * k]
 }
 
-fn norm(v: V3) -> f32 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
 fn clamp_len(v: V3, m: f32) -> V3 {
-    let l = norm(v);
+    let l = length(v);
     if l > m { v.map(|x| x * (m / l)) } else { v }
 }
 
@@ -99,7 +95,7 @@ pub fn ik_solve(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &
             let hp = t.xp[hand];
             let ep = [tp[0] - hp[0], tp[1] - hp[1], tp[2] - hp[2]];
             let er = rotation_error(tq, t.xr[hand]);
-            if norm(ep) < opt.pos_tol && norm(er) < opt.rot_tol {
+            if length(ep) < opt.pos_tol && length(er) < opt.rot_tol {
                 ok = 1.0;
                 break;
             }

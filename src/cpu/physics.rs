@@ -3,7 +3,7 @@
 
 use super::{collide, dynamics, solve};
 use crate::model::Model;
-use crate::model::gpu::{Contact, FreeBox, MAX_CON, Opt};
+use crate::model::gpu::{Contact, FreeBox, Geom, MAX_CON, Opt};
 use bytemuck::Zeroable;
 
 /// Host copies of the buffers the physics stages read and write, laid out as on the GPU.
@@ -42,11 +42,14 @@ impl Physics {
         }
     }
 
-    /// One substep: dynamics, collide, solve.
-    pub fn substep(&mut self, model: &Model, geoms: &[crate::model::gpu::Geom], opt: &Opt) {
+    /// One substep: dynamics, collide (when `contacts`, as `Sim::contacts`; without, ncon stays as it
+    /// is), solve.
+    pub fn substep(&mut self, model: &Model, geoms: &[Geom], opt: &Opt, contacts: bool) {
         let out = dynamics::Outputs { qm: &mut self.qm, qfrc_bias: &mut self.qfrc_bias, qvel_smooth: &mut self.qvel_smooth, qld: &mut self.qld };
         dynamics::dynamics(&model.bodies, &model.dofs, opt, &self.qpos, &self.qvel, &self.ctrl, out);
-        collide::collide(&model.bodies, geoms, opt, model.nq, &self.qpos, &self.boxes, &self.box_pose, &mut self.contacts, &mut self.ncon);
+        if contacts {
+            collide::collide(&model.bodies, geoms, opt, model.nq, &self.qpos, &self.boxes, &self.box_pose, &mut self.contacts, &mut self.ncon);
+        }
         solve::solve(
             &model.bodies,
             &model.dofs,

@@ -2,7 +2,7 @@
 //! dense here; the shader skips the slots where J is zero, which gives the same numbers.
 
 use super::linalg::chol_solve;
-use super::math::{V3, Q, add, cross, dot, quat_conj, quat_mul, quat_normalize, quat_rotate, scale, sub};
+use super::math::{V3, Q, add, cross, dot, length, quat_conj, quat_mul, quat_normalize, quat_rotate, scale, sub};
 use super::tree::Tree;
 use crate::model::gpu::{Body, CON_BOX, Contact, Dof, FreeBox, MAX_CON, Opt};
 
@@ -157,7 +157,7 @@ pub fn solve(
             let p: V3 = [con.pos[0], con.pos[1], con.pos[2]];
             let n: V3 = [con.normal[0], con.normal[1], con.normal[2]];
             let t1 = cross(n, if n[0].abs() > 0.5 { [0.0, 1.0, 0.0] } else { [1.0, 0.0, 0.0] });
-            let t1 = scale(t1, 1.0 / dot(t1, t1).sqrt());
+            let t1 = scale(t1, 1.0 / length(t1));
             let t2 = cross(n, t1);
             if con.body_b >= 0 {
                 t.jacobian(bodies, con.body_b as usize, p);
@@ -184,7 +184,7 @@ pub fn solve(
             let mut r = 0;
             while r < rs.len() {
                 if rs[r].friction {
-                    let step = |row: &Row| row.lambda - (row_dot(row, &v) + row.r * row.lambda) / row.a;
+                    let step = |row: &Row| row.lambda - row_dot(row, &v) / row.a;
                     let mut l = [step(&rs[r]), step(&rs[r + 1])];
                     let limit = rs[r].mu * rs[r - 1].lambda;
                     let len = (l[0] * l[0] + l[1] * l[1]).sqrt();
