@@ -5,7 +5,11 @@
 // to the higher index: the result is deterministic). Then each thread resolves its 64 pixels: the
 // winning triangle's flat Lambert shade (one directional light + ambient, kept per triangle in
 // workgroup memory as it is rasterized) if it is nearer than what the pixel already shows. The ground is not triangles: each pixel's ray meets z = 0 analytically
-// (a checker), so nothing behind the camera needs clipping. Twin: src/cpu/raster.rs. Dispatcher:
+// (a checker), so nothing behind the camera needs clipping. Before an environment's triangles, the
+// threads test each body's bounding sphere (radius: its farthest vertex) against the tile's frustum,
+// and triangles of bodies that cannot show are skipped before they are posed: in a scene view of
+// many environments most of them lie outside most tiles. The culling is conservative, so the image
+// is the same as without it; the twin (src/cpu/raster.rs) draws every triangle. Dispatcher:
 // src/render/mod.rs.
 //
 // | binding | name     | shape                      | meaning                                      | unit    |
@@ -17,6 +21,7 @@
 // | 4       | xquat    | (n_env, n_body, 4)         | body orientations (kinematics)               | wxyz    |
 // | 5       | box_pose | (n_env, 7)                 | the box's centre + orientation               | m, wxyz |
 // | 6       | image    | (n_view, 3, height, width) | RGB in [0, 1] of this launch's views (out)   |         |
+// | 7       | radii    | (n_body + 1)               | bodies' (then the box's) bounding radii      | m       |
 
 //!include shared/quat.wgsl
 //!include shared/render.wgsl
@@ -28,6 +33,7 @@
 @group(0) @binding(4) var<storage, read_write> xquat: array<f32>;
 @group(0) @binding(5) var<storage, read_write> box_pose: array<f32>;
 @group(0) @binding(6) var<storage, read_write> image: array<f32>;
+@group(0) @binding(7) var<storage, read_write> radii: array<f32>;
 
 const TILE: u32 = 64u;
 const THREADS: u32 = 64u;
@@ -40,6 +46,10 @@ var<workgroup> vis: array<atomic<u32>, 4096>;
 var<workgroup> shade: array<u32, MAX_TRI>;
 // Loop bounds every thread must agree on (barriers sit inside the loop): n_tri, envs in the view.
 var<workgroup> bounds: vec2<u32>;
+// Bit b: body b (b = n_body: the box) of the current environment may show in this tile.
+var<workgroup> visible: array<atomic<u32>, MASK_WORDS>;
+// Whether any of them may: the environment is skipped (clear, raster, resolve) when none may.
+var<workgroup> shown: u32;
 
 fn lambert(cos_light: f32) -> f32 {
     return opt.ambient + (1.0 - opt.ambient) * max(cos_light, 0.0);
@@ -72,22 +82,60 @@ fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
     return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
 }
 
-// Triangle t of environment env in the world, shifted by its grid offset.
-fn posed(t: u32, env: u32, offset: vec3<f32>) -> array<vec3<f32>, 3> {
-    let tri = tris[t];
+// Body b's (b = n_body: the box's) pose in environment env: origin, orientation.
+fn body_pose(b: u32, env: u32) -> array<vec4<f32>, 2> {
     var p: vec3<f32>;
     var q: vec4<f32>;
-    if tri.body == opt.n_body {
+    if b == opt.n_body {
         let k = env * 7u;
         p = vec3<f32>(box_pose[k], box_pose[k + 1u], box_pose[k + 2u]);
         q = vec4<f32>(box_pose[k + 3u], box_pose[k + 4u], box_pose[k + 5u], box_pose[k + 6u]);
     } else {
-        let k = env * opt.n_body + tri.body;
+        let k = env * opt.n_body + b;
         p = vec3<f32>(xpos[3u * k], xpos[3u * k + 1u], xpos[3u * k + 2u]);
         q = vec4<f32>(xquat[4u * k], xquat[4u * k + 1u], xquat[4u * k + 2u], xquat[4u * k + 3u]);
     }
-    p += offset;
+    return array<vec4<f32>, 2>(vec4<f32>(p, 0.0), q);
+}
+
+// Triangle t of environment env in the world, shifted by its grid offset.
+fn posed(t: u32, env: u32, offset: vec3<f32>) -> array<vec3<f32>, 3> {
+    let tri = tris[t];
+    let pose = body_pose(tri.body, env);
+    let p = pose[0].xyz + offset;
+    let q = pose[1];
     return array<vec3<f32>, 3>(p + quat_rotate(q, tri.a), p + quat_rotate(q, tri.b), p + quat_rotate(q, tri.c));
+}
+
+// The ray through pixel-space point (x, y) (not normalised; its forward component is 1).
+fn ray(cam: Camera, x: f32, y: f32) -> vec3<f32> {
+    return cam.fwd + ((x - cam.cx) / cam.fx) * cam.right - ((y - cam.cy) / cam.fy) * cam.up;
+}
+
+// The tile's frustum: the inward unit normals of its four side planes (all through the camera).
+fn tile_planes(cam: Camera, x0: f32, y0: f32, x1: f32, y1: f32) -> array<vec3<f32>, 4> {
+    let inside = ray(cam, 0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    var n = array<vec3<f32>, 4>(
+        cross(ray(cam, x0, cam.cy), cam.up),
+        cross(ray(cam, x1, cam.cy), cam.up),
+        cross(ray(cam, cam.cx, y0), cam.right),
+        cross(ray(cam, cam.cx, y1), cam.right),
+    );
+    for (var i = 0u; i < 4u; i++) {
+        n[i] = normalize(n[i]) * select(1.0, -1.0, dot(n[i], inside) < 0.0);
+    }
+    return n;
+}
+
+// Whether a sphere (centre c, radius r) may meet the frustum: not wholly outside a side plane, nor
+// wholly nearer than NEAR.
+fn may_show(cam: Camera, planes: array<vec3<f32>, 4>, c: vec3<f32>, r: f32) -> bool {
+    let d = c - cam.pos;
+    var out = dot(d, cam.fwd) + r < NEAR;
+    for (var i = 0u; i < 4u; i++) {
+        out = out || dot(planes[i], d) < -r;
+    }
+    return !out;
 }
 
 fn normal(v: array<vec3<f32>, 3>) -> vec3<f32> {
@@ -97,6 +145,10 @@ fn normal(v: array<vec3<f32>, 3>) -> vec3<f32> {
 // Folds triangle t of environment env into the visibility buffer of the tile at (tx0, ty0) whose
 // pixels inside the image are x < x_end, y < y_end.
 fn raster(t: u32, env: u32, offset: vec3<f32>, cam: Camera, tx0: u32, ty0: u32, x_end: u32, y_end: u32) {
+    let body = tris[t].body;
+    if (atomicLoad(&visible[body / 32u]) & (1u << (body % 32u))) == 0u {
+        return;
+    }
     let v = posed(t, env, offset);
     let n = normal(v);
     if !(dot(n, v[0] - cam.pos) < 0.0) {
@@ -160,6 +212,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let ty0 = (tile / opt.tiles_x) * TILE;
     let x_end = min(tx0 + TILE, opt.width);
     let y_end = min(ty0 + TILE, opt.height);
+    let planes = tile_planes(cam, f32(tx0), f32(ty0), f32(x_end), f32(y_end));
     // This thread's pixels: tile pixel j = lid + 64 r is (tx0 + j % 64, ty0 + j / 64), i.e. row r.
     var depth: array<f32, PER_THREAD>;
     var color: array<u32, PER_THREAD>;
@@ -174,6 +227,27 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let row = k / opt.grid_cols;
         let offset = opt.spacing * vec3<f32>(0.5 * f32(opt.grid_rows - 1u) - f32(row), f32(col) - 0.5 * f32(opt.grid_cols - 1u), 0.0);
         let env = env0 + k;
+        if lid < MASK_WORDS {
+            atomicStore(&visible[lid], 0u);
+        }
+        workgroupBarrier();
+        for (var body = lid; body <= opt.n_body; body += THREADS) {
+            let pose = body_pose(body, env);
+            if may_show(cam, planes, pose[0].xyz + offset, radii[body]) {
+                atomicOr(&visible[body / 32u], 1u << (body % 32u));
+            }
+        }
+        workgroupBarrier();
+        if lid == 0u {
+            var any = 0u;
+            for (var i = 0u; i < MASK_WORDS; i++) {
+                any |= atomicLoad(&visible[i]);
+            }
+            shown = any;
+        }
+        if workgroupUniformLoad(&shown) == 0u {
+            continue; // nothing of this environment in the tile
+        }
         for (var r = 0u; r < PER_THREAD; r++) {
             atomicStore(&vis[lid + THREADS * r], 0u);
         }

@@ -36,6 +36,7 @@ pub struct Config {
     pub task: TaskConfig,
     pub ppo: PpoConfig,
     pub render: RenderConfig,
+    pub eval: EvalConfig,
 }
 
 /// A pinhole camera: up = +z unless set; the image is width x height pixels.
@@ -247,6 +248,55 @@ impl TaskConfig {
     }
 }
 
+/// Evaluation (SPEC "Evaluation"): after the policy's episode, the scripted grasp-and-lift in four
+/// equal phases (close, lift, carry, home), the success rule, and the videos.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Environments evaluated at once (-B).
+    pub num_envs: usize,
+    /// Control steps of the scripted grasp-and-lift, a quarter per phase.
+    pub script_steps: usize,
+    /// The lift phase raises the hand this much above where the policy left it (m).
+    pub lift_height: f32,
+    /// The carry phase takes the hand here (m), keeping its orientation.
+    pub carry_pos: [f32; 3],
+    /// The home phase's hand pose: position (m) and quaternion (w, x, y, z), gripper open.
+    pub home_pose: [f32; 7],
+    /// Success: at the end of the lift phase the box centre is at least this far above its start (m)...
+    pub success_height: f32,
+    /// ...and between the fingers: it projects onto the segment between the two fingertip pads, at
+    /// most this far from it (m).
+    pub success_radius: f32,
+    /// Frames per second of the videos (`--record`): one frame every 1 / (fps sim.dt) control steps.
+    pub video_fps: f32,
+    /// The student cameras' views are enlarged this many times in their videos (nearest pixel).
+    pub camera_scale: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            num_envs: 10,
+            script_steps: 500,
+            lift_height: 0.3,
+            carry_pos: [0.3, 0.0, 0.4],
+            home_pose: [0.2, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0],
+            success_height: 0.15,
+            success_radius: 0.05,
+            video_fps: 50.0,
+            camera_scale: 4,
+        }
+    }
+}
+
+impl EvalConfig {
+    /// Control steps between two video frames.
+    pub fn frame_every(&self, dt: f32) -> usize {
+        (1.0 / (self.video_fps * dt)).round().max(1.0) as usize
+    }
+}
+
 /// Damped-least-squares IK of the hand: the per-step action IK and the full solve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -415,6 +465,15 @@ impl Config {
             }
         }
         r.scene_camera.check("render.scene_camera")?;
+        let e = &self.eval;
+        if e.num_envs == 0 || e.script_steps < 4 || e.script_steps % 4 != 0 || !(1..=64).contains(&e.camera_scale) {
+            bail!("eval.num_envs must be at least 1, eval.script_steps a positive multiple of 4, eval.camera_scale in 1..=64");
+        }
+        let finite = [e.lift_height, e.success_height, e.success_radius, e.video_fps].iter().chain(&e.carry_pos).chain(&e.home_pose).all(|x| x.is_finite());
+        let q = &e.home_pose[3..];
+        if !finite || e.success_radius <= 0.0 || e.video_fps <= 0.0 || q.iter().map(|x| x * x).sum::<f32>() < 1e-6 {
+            bail!("eval: lift_height, carry_pos, home_pose and success_height must be finite, success_radius and video_fps > 0, home_pose's quaternion nonzero");
+        }
         let l = r.light_dir;
         let ok = |x: f32| x.is_finite();
         if !(l.iter().all(|&x| ok(x)) && l.iter().any(|&x| x != 0.0)) || !(0.0..=1.0).contains(&r.ambient) {

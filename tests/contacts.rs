@@ -289,15 +289,6 @@ fn the_resting_pose_agrees_with_mujoco() {
     }
 }
 
-/// How far below the hand origin the fingertip pads' centres lie when the hand points down: the
-/// finger's origin plus its lowest collision geom, from the model.
-fn fingertip_depth(sim: &Sim) -> f32 {
-    let m = &sim.model;
-    let f = m.left_finger;
-    let tip = m.geoms.iter().filter(|g| g.body as usize == f && g.flags & grasp_gpu::model::gpu::GEOM_COLLIDE != 0).map(|g| g.pos[2]).fold(f32::MIN, f32::max);
-    m.bodies[f].pos[2] + tip
-}
-
 #[test]
 fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     let cfg = free_config();
@@ -319,7 +310,7 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     // the ground (so that a finger touching first pushes it where tipping it over is hardest), the
     // gripper's closing axis (the hand's y) along the box's short side (its y), i.e. the hand
     // turned by the box's yaw.
-    let grasp_z = sim.free_box.half[2] + fingertip_depth(&sim);
+    let grasp_z = sim.free_box.half[2] + common::fingertip_depth(&sim.model);
     let goal_at = |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], grasp_z + dz].into_iter().chain(down(*yaw))).collect() };
     gpu.write(&s.ik_goal, &goal_at(0.15));
     // From home, the damped least squares run into joint 4's limit for boxes near the base (the
@@ -433,7 +424,7 @@ fn a_squeezed_box_hangs_still() {
         q[i * m.nq + 8] = gap;
     }
     s.set_qpos(gpu, &q);
-    let d = fingertip_depth(&sim);
+    let d = common::fingertip_depth(&sim.model);
     let pose: Vec<f32> = hand.chunks(7).flat_map(|h| [h[0], h[1], h[2] - d, h[3], h[4], h[5], h[6]]).collect();
     gpu.write(&s.box_pose, &pose);
     // The fingers close the 1 mm in a few hundredths of a second (the box falls meanwhile and the arm

@@ -64,6 +64,8 @@ const NEAR: f32 = 0.01;
 // 3.5 m). An environment holds at most MAX_TRI triangles (their colours sit in workgroup memory).
 const MAX_TRI: u32 = 2048u;
 const TRI_BITS: u32 = 12u;
+// Words of the raster's per-tile body mask: at most 32 MASK_WORDS bodies, the box included.
+const MASK_WORDS: u32 = 4u;
 const TRI_MASK: u32 = 4095u;
 const DEPTH_MAX: f32 = 1048575.0;
 const DEPTH_SCALE: f32 = 10485.75; // DEPTH_MAX * NEAR

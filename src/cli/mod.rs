@@ -1,6 +1,7 @@
 //! Command-line interface: one file per command.
 
 pub mod bench;
+mod eval;
 mod info;
 mod render;
 mod trace;
@@ -34,6 +35,9 @@ pub enum Command {
     Render(render::Args),
     /// Train a policy: --stage rl, the PPO teacher on privileged state.
     Train(train::Args),
+    /// Evaluate a trained policy: its episode, then the scripted grasp-and-lift; success rate,
+    /// eval.json and (--record) MP4 videos in the log folder.
+    Eval(eval::Args),
 }
 
 
@@ -47,6 +51,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Bench(args) => bench::run(&cfg, args),
         Command::Render(args) => render::run(&cfg, args),
         Command::Train(args) => train::run(&cfg, args),
+        Command::Eval(args) => eval::run(&cfg, args),
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

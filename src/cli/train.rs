@@ -46,11 +46,34 @@ pub enum Stage {
     Bc,
 }
 
+impl Stage {
+    /// The log folder's suffix: logs/<experiment>_<stage>.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Rl => "rl",
+            Stage::Bc => "bc",
+        }
+    }
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
 pub enum NnDevice {
     Auto,
     Gpu,
     Cpu,
+}
+
+impl NnDevice {
+    /// The networks' device, and whether it is Burn's CPU backend (auto: when the GPU is a software
+    /// one, where Burn's CPU backend runs these small networks faster).
+    pub fn pick(self, gpu: &crate::gpu::Gpu) -> (burn::tensor::Device, bool) {
+        let on_cpu = match self {
+            NnDevice::Auto => gpu.adapter.device_type == burn::backend::wgpu::wgpu::DeviceType::Cpu,
+            NnDevice::Gpu => false,
+            NnDevice::Cpu => true,
+        };
+        (if on_cpu { burn::tensor::Device::flex() } else { gpu.device.clone() }, on_cpu)
+    }
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
@@ -71,7 +94,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         cfg.ppo.experiment = e.clone();
     }
     cfg.check().map_err(InputError::wrap)?; // the overrides face the same checks as a file
-    let dir = args.logs.join(format!("{}_rl", cfg.ppo.experiment));
+    let dir = args.logs.join(format!("{}_{}", cfg.ppo.experiment, args.stage.name()));
     let existing = checkpoint::list(&dir);
     if !existing.is_empty() && !args.resume {
         return Err(InputError::wrap(anyhow::anyhow!(
@@ -83,12 +106,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
 
     let env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
     let gpu = env.sim.gpu;
-    let on_cpu = match args.nn_device {
-        NnDevice::Auto => gpu.adapter.device_type == burn::backend::wgpu::wgpu::DeviceType::Cpu,
-        NnDevice::Gpu => false,
-        NnDevice::Cpu => true,
-    };
-    let nn = if on_cpu { burn::tensor::Device::flex() } else { gpu.device.clone() };
+    let (nn, on_cpu) = args.nn_device.pick(gpu);
     nn.seed(cfg.task.seed as u64);
     let (num_obs, num_actions) = (env.obs_groups()[0].1, env.num_actions());
     let ppo = Ppo::new(&cfg.ppo, num_obs, num_actions, &nn, cfg.task.seed as u64);

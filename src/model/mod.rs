@@ -197,6 +197,17 @@ impl Model {
         false
     }
 
+    /// The centre of a finger's tip pad in that finger's frame (m): its collision geom farthest out
+    /// along the finger (largest z), or the finger's origin if it has none.
+    pub fn fingertip(&self, finger: usize) -> [f32; 3] {
+        self.geoms
+            .iter()
+            .filter(|g| g.body as usize == finger && g.flags & gpu::GEOM_COLLIDE != 0)
+            .map(|g| [g.pos[0], g.pos[1], g.pos[2]])
+            .max_by(|a, b| a[2].total_cmp(&b[2]))
+            .unwrap_or([0.0; 3])
+    }
+
     /// The collision geoms that take part in contacts: those of bodies that move (the base's would
     /// only ever meet the ground it stands on). Never empty: a robot without any gets one inert
     /// geom (flags 0), since a GPU buffer cannot be empty.

@@ -9,8 +9,11 @@ pub const NEAR: f32 = 0.01;
 pub const TILE: u32 = 64;
 /// Mirrors WGSL `MAX_TRI`: triangles per environment.
 pub const MAX_TRI: usize = 2048;
-/// Workgroup memory of the raster shader (bytes): visibility keys of a tile, triangle colours, bounds.
-pub const WORKGROUP_BYTES: u32 = 4 * (TILE * TILE) + 4 * MAX_TRI as u32 + 8;
+/// Mirrors WGSL `MASK_WORDS`: the raster's body mask holds 32 MASK_WORDS bodies (the box included).
+pub const MASK_WORDS: usize = 4;
+/// Workgroup memory of the raster shader (bytes): visibility keys of a tile, triangle colours,
+/// bounds, the body mask and its union.
+pub const WORKGROUP_BYTES: u32 = 4 * (TILE * TILE) + 4 * MAX_TRI as u32 + 8 + 4 * MASK_WORDS as u32 + 4;
 /// Mirror WGSL `TRI_BITS`, `TRI_MASK`, `DEPTH_MAX`, `DEPTH_SCALE`: the visibility key.
 pub const TRI_BITS: u32 = 12;
 pub const TRI_MASK: u32 = 4095;

@@ -5,6 +5,7 @@
 //! | buffer | shape                              | meaning                                   | unit |
 //! |--------|------------------------------------|-------------------------------------------|------|
 //! | tris   | (n_tri) Tri                        | scene triangles in their body frames      | m    |
+//! | radii  | (n_body + 1)                       | each body's (then the box's) farthest vertex from its origin | m |
 //! | cams   | (n_cam) Camera                     | a view set's cameras, precomputed         |      |
 //! | image  | (n_env / per_view, 3 n_cam, H, W)  | RGB in [0, 1]: camera c in channels 3c..  |      |
 //!
@@ -16,6 +17,7 @@
 pub mod gpu;
 pub mod image;
 pub mod mesh;
+pub mod video;
 
 use crate::config::{CameraConfig, Config, RenderConfig};
 use crate::gpu::Gpu;
@@ -30,6 +32,7 @@ pub struct Renderer {
     gpu: &'static Gpu,
     pub tris: Vec<Tri>,
     tris_buf: Handle,
+    radii: Handle,
     n_body: u32,
     cfg: RenderConfig,
 }
@@ -72,11 +75,20 @@ impl Renderer {
         if tris.len() > gpu::MAX_TRI {
             bail!("{} triangles in the scene; the rasterizer holds at most {}", tris.len(), gpu::MAX_TRI);
         }
+        let n_body = sim.model.n_body();
+        if n_body + 1 > 32 * gpu::MASK_WORDS {
+            bail!("{n_body} bodies; the rasterizer culls at most {} (the box included)", 32 * gpu::MASK_WORDS);
+        }
+        let mut radii = vec![0f32; n_body + 1];
+        for t in &tris {
+            let r = [t.a, t.b, t.c].iter().map(|v| crate::cpu::math::length(*v)).fold(0.0, f32::max);
+            radii[t.body as usize] = radii[t.body as usize].max(r);
+        }
         let have = sim.gpu.limits.max_compute_workgroup_storage_size;
         if have < gpu::WORKGROUP_BYTES {
             bail!("the rasterizer needs {} bytes of workgroup memory; this device has {have}", gpu::WORKGROUP_BYTES);
         }
-        Ok(Self { gpu: sim.gpu, tris_buf: sim.gpu.upload(&tris), tris, n_body: sim.model.n_body() as u32, cfg: cfg.render.clone() })
+        Ok(Self { gpu: sim.gpu, tris_buf: sim.gpu.upload(&tris), radii: sim.gpu.upload(&radii), tris, n_body: n_body as u32, cfg: cfg.render.clone() })
     }
 
     /// The student's view set: each of `n_env` environments through every `render.cameras` camera.
@@ -162,7 +174,7 @@ impl Renderer {
         let shown = v.launches.first().map_or(0, |l| l.opt.n_env as usize);
         assert!(shown <= s.n_env, "views of {shown} environments, but the state holds {}", s.n_env);
         for l in &v.launches {
-            self.gpu.launch_groups("raster", l.groups, &[&l.opt_buf, &v.cams_buf, &self.tris_buf, &s.xpos, &s.xquat, &s.box_pose, &l.image]);
+            self.gpu.launch_groups("raster", l.groups, &[&l.opt_buf, &v.cams_buf, &self.tris_buf, &s.xpos, &s.xquat, &s.box_pose, &l.image, &self.radii]);
         }
     }
 

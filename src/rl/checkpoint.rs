@@ -5,7 +5,9 @@
 //! Layout: b"GRASPCK1", then three length-prefixed (u64 little-endian) blocks: a JSON header, the
 //! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes).
 
+use super::nets::ActorCritic;
 use super::ppo::Ppo;
+use crate::config::PpoConfig;
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::store::ModuleRecord;
@@ -49,8 +51,14 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
     Ok(())
 }
 
-/// Reads a checkpoint into `ppo` (whose config gives the expected architecture); returns its header.
-pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> Result<Header> {
+/// A checkpoint's blocks, its architecture checked against the configuration's.
+struct Blocks {
+    header: Header,
+    model: Vec<u8>,
+    optim: Vec<u8>,
+}
+
+fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Result<Blocks> {
     let file = path.display();
     let data = std::fs::read(path).with_context(|| format!("cannot read checkpoint {file}"))?;
     if data.len() < 8 || &data[..8] != MAGIC {
@@ -60,23 +68,43 @@ pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> R
     let mut blocks = Vec::new();
     for _ in 0..3 {
         let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
-        blocks.push(data.get(at + 8..at + 8 + len).with_context(|| format!("{file} is truncated"))?.to_vec());
+        blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
         at += 8 + len;
     }
     let header: Header = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header"))?;
-    let (actor, critic) = (&ppo.cfg.actor_hidden, &ppo.cfg.critic_hidden);
+    let (actor, critic) = (&cfg.actor_hidden, &cfg.critic_hidden);
     if (header.num_obs, header.num_actions, &header.actor_hidden, &header.critic_hidden) != (num_obs, num_actions, actor, critic) {
         bail!(
             "{file} holds networks for {} observations -> {} actions with actor {:?} and critic {:?}; this configuration asks for {} -> {} with actor {:?} and critic {:?}",
             header.num_obs, header.num_actions, header.actor_hidden, header.critic_hidden, num_obs, num_actions, actor, critic
         );
     }
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(std::mem::take(&mut blocks[1]))).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;
-    ppo.model = ppo.model.clone().try_load_record(record).map_err(|e| anyhow::anyhow!("{file}: networks do not fit: {e:?}"))?;
+    let optim = blocks.pop().unwrap();
+    let model = blocks.pop().unwrap();
+    Ok(Blocks { header, model, optim })
+}
+
+fn load_record(path: &Path, model: ActorCritic, bytes: Vec<u8>) -> Result<ActorCritic> {
+    let file = path.display();
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;
+    model.try_load_record(record).map_err(|e| anyhow::anyhow!("{file}: networks do not fit: {e:?}"))
+}
+
+/// Reads a checkpoint into `ppo` (whose config gives the expected architecture): networks, optimizer
+/// and learning rate; returns its header.
+pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> Result<Header> {
+    let b = read(path, &ppo.cfg, num_obs, num_actions)?;
+    ppo.model = load_record(path, ppo.model.clone(), b.model)?;
     let opt = std::mem::replace(&mut ppo.opt, super::ppo::adam().init());
-    ppo.opt = opt.from_bytes(Bytes::from_bytes_vec(std::mem::take(&mut blocks[2]))).map_err(|e| anyhow::anyhow!("{file}: bad optimizer record: {e:?}"))?;
-    ppo.lr = header.learning_rate;
-    Ok(header)
+    ppo.opt = opt.from_bytes(Bytes::from_bytes_vec(b.optim)).map_err(|e| anyhow::anyhow!("{}: bad optimizer record: {e:?}", path.display()))?;
+    ppo.lr = b.header.learning_rate;
+    Ok(b.header)
+}
+
+/// Reads only the networks of a checkpoint into `model` (made from `cfg`), for evaluation.
+pub fn load_networks(path: &Path, model: ActorCritic, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Result<ActorCritic> {
+    let b = read(path, cfg, num_obs, num_actions)?;
+    load_record(path, model, b.model)
 }
 
 /// model_<iter>.ckpt files in `dir`, newest (highest iteration) last.

@@ -3,6 +3,7 @@
 
 pub mod checkpoint;
 pub mod env;
+pub mod import;
 pub mod nets;
 pub mod ppo;
 pub mod runner;

@@ -22,6 +22,11 @@ impl Mlp {
         Self { layers: dims.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(dev)).collect() }
     }
 
+    /// The widths of the hidden layers.
+    pub fn hidden(&self) -> Vec<usize> {
+        self.layers.iter().skip(1).map(|l| l.weight.dims()[0]).collect()
+    }
+
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
         self.layers.iter().enumerate().fold(x, |h, (i, l)| {

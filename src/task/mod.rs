@@ -2,3 +2,4 @@
 
 pub mod gpu;
 pub mod grasp;
+pub mod script;

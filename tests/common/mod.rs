@@ -59,3 +59,8 @@ pub fn rotation_angle(a: [f64; 4], b: [f64; 4]) -> f64 {
 pub fn down(yaw: f32) -> [f32; 4] {
     grasp_gpu::cpu::math::quat_mul(grasp_gpu::cpu::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
 }
+
+/// How far below the hand origin the fingertip pads' centres lie when the hand points down.
+pub fn fingertip_depth(m: &Model) -> f32 {
+    m.bodies[m.left_finger].pos[2] + m.fingertip(m.left_finger)[2]
+}

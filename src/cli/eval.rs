@@ -1,0 +1,417 @@
+//! `grasp-gpu eval --stage rl|bc`: rolls a trained policy (its mean action) for one episode with the
+//! box free, then the scripted grasp-and-lift (src/task/script.rs), and reports how many boxes it
+//! lifted. Writes eval.json into the log folder and, with --record, MP4 videos of the scene camera
+//! and of the student's left and right cameras (docs/eval.md describes both).
+
+use super::InputError;
+use super::train::{NnDevice, Stage};
+use crate::config::Config;
+use crate::render::image::{tile_rgb8, write_rgb8_png};
+use crate::render::video::Video;
+use crate::render::{Renderer, Views};
+use crate::rl::env::VecEnv;
+use crate::rl::nets::ActorCritic;
+use crate::rl::{checkpoint, import};
+use crate::task::grasp::GraspEnv;
+use crate::task::gpu::N_OBS;
+use crate::task::script::{Phase, Script, Snapshot, snapshot};
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// rl: the PPO teacher on privileged state; bc: the vision student.
+    #[arg(long, value_enum)]
+    pub stage: Stage,
+    /// Experiment name: reads logs/<NAME>_<stage> (default: ppo.experiment, "grasp").
+    #[arg(short = 'e', long)]
+    pub exp_name: Option<String>,
+    /// Environments evaluated at once (default: eval.num_envs, 10).
+    #[arg(short = 'B', long)]
+    pub num_envs: Option<usize>,
+    /// Seed of the box placements (default: task.seed of the saved configuration).
+    #[arg(long)]
+    pub seed: Option<u32>,
+    /// The policy to evaluate: our checkpoint (model_<iter>.ckpt) or an rsl_rl PyTorch checkpoint
+    /// (.pt); its folder's config.toml applies if there is one (default: the newest in the log folder).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Write MP4 videos of the scene camera and of the student's cameras into the log folder.
+    #[arg(long)]
+    pub record: bool,
+    /// Videos are NAME_scene.mp4, NAME_left.mp4, NAME_right.mp4 (relative to the log folder).
+    #[arg(long, default_value = "eval")]
+    pub video_path: PathBuf,
+    /// Where the networks run (as for train).
+    #[arg(long, value_enum, default_value_t = NnDevice::Auto)]
+    pub nn_device: NnDevice,
+    /// Parent folder of the log folders.
+    #[arg(long, default_value = "logs")]
+    pub logs: PathBuf,
+}
+
+/// eval.json (documented in docs/eval.md; keep it compatible).
+#[derive(Serialize)]
+struct Report {
+    format: u32,
+    stage: &'static str,
+    checkpoint: String,
+    seed: u32,
+    num_envs: usize,
+    successes: usize,
+    success_rate: f64,
+    policy_steps: usize,
+    script_steps: usize,
+    nonfinite_resets: u32,
+    wall_time_s: f64,
+    envs: Vec<EnvReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    videos: Option<VideoReport>,
+}
+
+#[derive(Serialize)]
+struct EnvReport {
+    /// The box's pose after reset (m, quaternion w x y z).
+    box_start: [f32; 7],
+    /// The box centre's height at the end of each phase (m).
+    box_height: PhaseHeights,
+    /// How far the policy moved the box (m) and turned it (degrees) during its episode.
+    box_moved: f32,
+    box_turned_deg: f32,
+    /// The reward's keypoint distance at the end of the policy's episode (m, summed over 7 points).
+    keypoint_distance: f32,
+    /// The hand pose the policy reached (the close phase's target).
+    hand_reached: [f32; 7],
+    /// Box centre height at the end of the lift phase above its start (m).
+    lift: f32,
+    success: bool,
+    /// null, or why it failed: "pose" (the policy's episode moved the box by more than 1 cm or turned
+    /// it by more than 10 degrees), "grasp" (the box rose less than 2 cm), "slip" (it rose, but is not
+    /// high enough or not between the fingers at the end of the lift).
+    failure: Option<&'static str>,
+}
+
+#[derive(Serialize)]
+struct PhaseHeights {
+    policy: f32,
+    close: f32,
+    lift: f32,
+    carry: f32,
+    home: f32,
+}
+
+#[derive(Serialize)]
+struct VideoReport {
+    scene: String,
+    left: String,
+    right: String,
+    fps: f32,
+    frames: u64,
+    /// The scene camera's image at the end of the lift phase as a PNG, and its frame in the video.
+    still: String,
+    still_frame: u64,
+}
+
+/// The log folder's configuration and checkpoint, checked before anything runs or is written.
+struct Inputs {
+    cfg: Config,
+    checkpoint: PathBuf,
+    dir: PathBuf,
+    n_env: usize,
+}
+
+fn input(msg: String) -> anyhow::Error {
+    InputError::wrap(anyhow::anyhow!(msg))
+}
+
+fn inputs(base: &Config, args: &Args) -> Result<Inputs> {
+    let exp = args.exp_name.clone().unwrap_or_else(|| base.ppo.experiment.clone());
+    let dir = args.logs.join(format!("{exp}_{}", args.stage.name()));
+    if args.stage == Stage::Bc {
+        return Err(input("eval --stage bc: the vision student (train --stage bc) is not built yet; eval --stage rl evaluates the teacher".into()));
+    }
+    let (ckpt, saved) = match &args.checkpoint {
+        Some(f) => {
+            if !f.is_file() {
+                return Err(input(format!("checkpoint {} not found", f.display())));
+            }
+            (f.clone(), f.parent().unwrap_or(Path::new(".")).join("config.toml"))
+        }
+        None => {
+            if !dir.is_dir() {
+                return Err(input(format!("no log folder {}: train first (grasp-gpu train --stage {}) or pass --checkpoint FILE", dir.display(), args.stage.name())));
+            }
+            let saved = dir.join("config.toml");
+            if !saved.is_file() {
+                return Err(input(format!("{} has no saved config.toml: evaluation runs the configuration training saved", dir.display())));
+            }
+            let Some((_, newest)) = checkpoint::list(&dir).pop() else {
+                return Err(input(format!("no checkpoint (model_<iter>.ckpt) in {}", dir.display())));
+            };
+            (newest, saved)
+        }
+    };
+    let mut cfg = if saved.is_file() {
+        Config::load(&saved)?
+    } else if import::is_pytorch(&ckpt) {
+        base.clone()
+    } else {
+        return Err(input(format!("no saved config.toml beside {}: evaluation runs the configuration training saved", ckpt.display())));
+    };
+    cfg.task.box_free = true;
+    if let Some(s) = args.seed {
+        cfg.task.seed = s;
+    }
+    let n_env = args.num_envs.unwrap_or(cfg.eval.num_envs);
+    if n_env == 0 {
+        return Err(input("-B/--num-envs must be at least 1".into()));
+    }
+    if args.record {
+        let prefix = dir.join(&args.video_path);
+        let folder = prefix.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if folder != dir && !writable(folder) {
+            return Err(input(format!("--video-path {}: cannot write into {}", args.video_path.display(), folder.display())));
+        }
+    }
+    Ok(Inputs { cfg, checkpoint: ckpt, dir, n_env })
+}
+
+/// Whether a file can be created in `dir` (tried, then removed).
+fn writable(dir: &Path) -> bool {
+    let probe = dir.join(format!(".grasp-gpu-probe-{}", std::process::id()));
+    let ok = std::fs::File::create(&probe).is_ok();
+    let _ = std::fs::remove_file(&probe);
+    ok
+}
+
+/// The teacher of the checkpoint (ours or rsl_rl's), on `dev`.
+fn load_teacher(inp: &Inputs, dev: &burn::tensor::Device) -> Result<ActorCritic> {
+    let p = &inp.cfg.ppo;
+    let model = ActorCritic::new(N_OBS, 6, &p.actor_hidden, &p.critic_hidden, p.init_std, dev);
+    let model = if import::is_pytorch(&inp.checkpoint) {
+        import::load_rsl_rl(&inp.checkpoint, model)
+    } else {
+        checkpoint::load_networks(&inp.checkpoint, model, p, N_OBS, 6)
+    };
+    model.map_err(InputError::wrap)
+}
+
+/// The three videos, and the views they are rendered from.
+struct Recorder {
+    renderer: Renderer,
+    scene: Views,
+    student: Views,
+    videos: [Video; 3],
+    paths: [PathBuf; 3],
+    still: PathBuf,
+    still_step: usize,
+    every: usize,
+    cols: usize,
+    scale: usize,
+}
+
+impl Recorder {
+    fn new(env: &GraspEnv, cfg: &Config, prefix: &Path, still_step: usize) -> Result<Self> {
+        let renderer = Renderer::new(&env.sim, cfg)?;
+        let n = env.state.n_env;
+        let (scene, student) = (renderer.scene(n)?, renderer.student(n)?);
+        let fps = cfg.eval.video_fps;
+        let name = |s: &str| PathBuf::from(format!("{}_{s}", prefix.display()));
+        let paths = ["scene.mp4", "left.mp4", "right.mp4"].map(name);
+        // Student views tiled on a square-ish grid, enlarged, but no wider than 1280 pixels.
+        let [_, _, h, w] = student.shape;
+        let cols = (n as f64).sqrt().ceil() as usize;
+        let scale = cfg.eval.camera_scale.min((1280 / (cols * w)).max(1));
+        let [_, _, sh, sw] = scene.shape;
+        let tiled = (cols * w * scale, n.div_ceil(cols) * h * scale);
+        let videos = [
+            Video::create(&paths[0], sw, sh, fps)?,
+            Video::create(&paths[1], tiled.0, tiled.1, fps)?,
+            Video::create(&paths[2], tiled.0, tiled.1, fps)?,
+        ];
+        let every = cfg.eval.frame_every(cfg.sim.dt);
+        Ok(Self { renderer, scene, student, videos, paths, still: name("scene.png"), still_step: still_step / every * every, every, cols, scale })
+    }
+
+    /// Before control step `k`: a frame of every video when k falls on the frame rate.
+    fn frame(&mut self, env: &GraspEnv, k: usize) -> Result<()> {
+        if k % self.every != 0 {
+            return Ok(());
+        }
+        let (sim, s) = (&env.sim, &env.state);
+        sim.kinematics(s);
+        self.renderer.render(s, &self.scene);
+        self.renderer.render(s, &self.student);
+        let px = self.scene.read(sim.gpu)?;
+        let [_, _, h, w] = self.scene.shape;
+        let (rgb, ..) = tile_rgb8(1, 1, w, h, 1, |_| &px);
+        self.videos[0].push(&rgb)?;
+        if k == self.still_step {
+            write_rgb8_png(&self.still, &rgb, w, h)?;
+        }
+        let st = self.student.read(sim.gpu)?;
+        let [n, ch, h, w] = self.student.shape;
+        for cam in 0..2 {
+            let (rgb, ..) = tile_rgb8(n, self.cols, w, h, self.scale, |i| &st[(i * ch + 3 * cam) * h * w..][..3 * h * w]);
+            self.videos[1 + cam].push(&rgb)?;
+        }
+        Ok(())
+    }
+
+    fn finish(self, fps: f32) -> Result<VideoReport> {
+        let [scene, left, right] = self.videos;
+        let frames = scene.finish()?;
+        left.finish()?;
+        right.finish()?;
+        let show = |p: &PathBuf| p.display().to_string();
+        Ok(VideoReport {
+            scene: show(&self.paths[0]),
+            left: show(&self.paths[1]),
+            right: show(&self.paths[2]),
+            fps,
+            frames,
+            still: show(&self.still),
+            still_frame: (self.still_step / self.every) as u64,
+        })
+    }
+}
+
+/// Angle (degrees) between two unit quaternions, whatever their signs.
+fn turned_deg(a: &[f32], b: &[f32]) -> f32 {
+    let d: f32 = (0..4).map(|k| a[k] * b[k]).sum();
+    (2.0 * d.abs().min(1.0).acos()).to_degrees()
+}
+
+pub fn run(base: &Config, args: &Args) -> Result<()> {
+    let inp = inputs(base, args)?;
+    let t0 = Instant::now();
+    let cfg = &inp.cfg;
+    let mut env = GraspEnv::new(cfg, inp.n_env)?;
+    let gpu = env.sim.gpu;
+    let (nn, on_cpu) = args.nn_device.pick(gpu);
+    let model = load_teacher(&inp, &nn)?;
+    std::fs::create_dir_all(&inp.dir).with_context(|| format!("cannot create {}", inp.dir.display()))?;
+    let script = Script::new(&cfg.eval);
+    let policy_steps = cfg.task.max_len(cfg.sim.dt) as usize;
+    let total = policy_steps + cfg.eval.script_steps;
+    eprintln!(
+        "evaluating {} on {} environments (seed {}, box free): {policy_steps} policy steps, then {} scripted; environments on {}, networks on {}",
+        inp.checkpoint.display(),
+        inp.n_env,
+        cfg.task.seed,
+        cfg.eval.script_steps,
+        gpu.adapter.name,
+        if on_cpu { "the CPU (Burn flex)" } else { "the GPU" }
+    );
+    let mut recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{prefix:>6} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").unwrap().progress_chars("#>."));
+    let phase_done = |phase: Phase, k: usize| {
+        bar.set_prefix(phase.name());
+        if bar.is_hidden() {
+            eprintln!("{} done: {k}/{total} steps, {:.1} s", phase.name(), t0.elapsed().as_secs_f64());
+        }
+    };
+
+    let policy = model.actor;
+    let mut obs = env.reset(false)?.get("policy").context("no policy observations")?.clone();
+    let start = snapshot(&env.sim, &env.state, &env.opt)?;
+    bar.set_prefix(Phase::Policy.name());
+    for k in 0..policy_steps {
+        if let Some(r) = recorder.as_mut() {
+            r.frame(&env, k)?;
+        }
+        let mean = policy.forward(obs.to_device(&nn));
+        obs = env.step(mean.to_device(&gpu.device))?.obs.get("policy").context("no policy observations")?.clone();
+        bar.inc(1);
+    }
+    let mut ends: Vec<Vec<Snapshot>> = vec![snapshot(&env.sim, &env.state, &env.opt)?];
+    phase_done(Phase::Policy, policy_steps);
+    let reached: Vec<[f32; 7]> = ends[0].iter().map(|s| s.hand).collect();
+    for k in 0..cfg.eval.script_steps {
+        if let Some(r) = recorder.as_mut() {
+            r.frame(&env, policy_steps + k)?;
+        }
+        script.step(&env.sim, &env.state, &reached, k);
+        bar.inc(1);
+        let phase = script.phase(k);
+        if k + 1 == cfg.eval.script_steps || script.phase(k + 1) != phase {
+            ends.push(snapshot(&env.sim, &env.state, &env.opt)?);
+            phase_done(phase, policy_steps + k + 1);
+        }
+    }
+    bar.finish_and_clear();
+
+    let envs: Vec<EnvReport> = (0..inp.n_env)
+        .map(|i| {
+            let (s0, pol, lift) = (&start[i], &ends[0][i], &ends[2][i]);
+            let moved = (0..3).map(|k| (pol.box_pose[k] - s0.box_pose[k]).powi(2)).sum::<f32>().sqrt();
+            let turned = turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]);
+            let rise = lift.box_pose[2] - s0.box_pose[2];
+            let success = script.lifted(s0.box_pose[2], lift);
+            let failure = match () {
+                _ if success => None,
+                _ if moved > 0.01 || turned > 10.0 => Some("pose"),
+                _ if rise < 0.02 => Some("grasp"),
+                _ => Some("slip"),
+            };
+            let z = |p: usize| ends[p][i].box_pose[2];
+            EnvReport {
+                box_start: s0.box_pose,
+                box_height: PhaseHeights { policy: z(0), close: z(1), lift: z(2), carry: z(3), home: z(4) },
+                box_moved: moved,
+                box_turned_deg: turned,
+                keypoint_distance: pol.keypoint_distance,
+                hand_reached: pol.hand,
+                lift: rise,
+                success,
+                failure,
+            }
+        })
+        .collect();
+    let successes = envs.iter().filter(|e| e.success).count();
+    let mut lifts: Vec<f32> = envs.iter().map(|e| e.lift).collect();
+    lifts.sort_by(f32::total_cmp);
+    let median = (lifts[(lifts.len() - 1) / 2] + lifts[lifts.len() / 2]) / 2.0;
+    let videos = match recorder {
+        Some(r) => Some(r.finish(cfg.eval.video_fps)?),
+        None => None,
+    };
+    let report = Report {
+        format: 1,
+        stage: args.stage.name(),
+        checkpoint: inp.checkpoint.display().to_string(),
+        seed: cfg.task.seed,
+        num_envs: inp.n_env,
+        successes,
+        success_rate: successes as f64 / inp.n_env as f64,
+        policy_steps,
+        script_steps: cfg.eval.script_steps,
+        nonfinite_resets: env.nonfinite_count()?,
+        wall_time_s: t0.elapsed().as_secs_f64(),
+        envs,
+        videos,
+    };
+    let json = inp.dir.join("eval.json");
+    let tmp = json.with_extension("json.partial");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&report)?).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &json).with_context(|| format!("cannot write {}", json.display()))?;
+    let failures: Vec<String> = report.envs.iter().enumerate().filter_map(|(i, e)| e.failure.map(|f| format!("env {i} {f}"))).collect();
+    println!(
+        "lifted {successes}/{} boxes ({:.1}%) | lift median {:.3} m, min {:.3} m | {:.1} s{}{} | {}",
+        inp.n_env,
+        100.0 * report.success_rate,
+        median,
+        lifts[0],
+        report.wall_time_s,
+        if failures.is_empty() { String::new() } else { format!(" | failed: {}", failures.join(", ")) },
+        report.videos.as_ref().map_or(String::new(), |v| format!(" | videos {}, {}, {}", v.scene, v.left, v.right)),
+        json.display()
+    );
+    if report.nonfinite_resets > 0 {
+        eprintln!("warning: {} environments were reset for non-finite state during evaluation", report.nonfinite_resets);
+    }
+    Ok(())
+}
