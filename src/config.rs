@@ -37,6 +37,7 @@ pub struct Config {
     pub ppo: PpoConfig,
     pub render: RenderConfig,
     pub eval: EvalConfig,
+    pub bc: BcConfig,
 }
 
 /// A pinhole camera: up = +z unless set; the image is width x height pixels.
@@ -245,6 +246,46 @@ impl TaskConfig {
     /// Control steps per episode.
     pub fn max_len(&self, dt: f32) -> u32 {
         (self.episode_length_s / dt).round() as u32
+    }
+}
+
+/// Stage 2, the vision student distilled from the teacher (SPEC "Stage 2"): its network and update.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BcConfig {
+    /// Output channels of the shared CNN's 3x3 convolutions (the first stride 1, the others 2), each
+    /// followed by BatchNorm and ReLU.
+    pub conv_channels: Vec<usize>,
+    /// Adaptive average pooling to pool x pool cells per channel: the features of one view.
+    pub pool: usize,
+    /// Width of the fusion layer over both views' features (ReLU, then dropout).
+    pub fusion: usize,
+    pub dropout: f64,
+    /// The action head on the fused features plus the 7-float hand pose, and the pose head on one
+    /// view's features (-> box position + quaternion), hidden widths.
+    pub action_hidden: Vec<usize>,
+    pub pose_hidden: Vec<usize>,
+    /// Adam's learning rate and the global grad-norm clip (applied before the step).
+    pub learning_rate: f64,
+    pub max_grad_norm: f32,
+    /// DAgger fallback: an environment executes the student's action where it is within this
+    /// (Euclidean) distance of the teacher's, else the teacher's.
+    pub dagger_threshold: f32,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        Self {
+            conv_channels: vec![8, 16, 32],
+            pool: 4,
+            fusion: 512,
+            dropout: 0.1,
+            action_hidden: vec![128, 128, 64],
+            pose_hidden: vec![64, 64],
+            learning_rate: 1e-3,
+            max_grad_norm: 1.0,
+            dagger_threshold: 1.0,
+        }
     }
 }
 
@@ -465,6 +506,13 @@ impl Config {
             }
         }
         r.scene_camera.check("render.scene_camera")?;
+        let b = &self.bc;
+        if b.conv_channels.is_empty() || b.conv_channels.contains(&0) || b.pool == 0 || b.fusion == 0 || b.action_hidden.contains(&0) || b.pose_hidden.contains(&0) {
+            bail!("bc: conv_channels must be nonempty, and every width (conv_channels, pool, fusion, action_hidden, pose_hidden) at least 1");
+        }
+        if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0) {
+            bail!("bc: dropout must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
+        }
         let e = &self.eval;
         if e.num_envs == 0 || e.script_steps < 4 || e.script_steps % 4 != 0 || !(1..=64).contains(&e.camera_scale) {
             bail!("eval.num_envs must be at least 1, eval.script_steps a positive multiple of 4, eval.camera_scale in 1..=64");

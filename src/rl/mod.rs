@@ -1,6 +1,8 @@
 //! Learning: what the learners need of an environment (env.rs), the teacher's networks and PPO, the
+//! student and behaviour cloning (bc.rs),
 //! training loop with its logs and checkpoints.
 
+pub mod bc;
 pub mod checkpoint;
 pub mod env;
 pub mod import;

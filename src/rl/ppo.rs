@@ -163,7 +163,7 @@ pub fn gae(rewards: &[Tensor<1>], values: &[Tensor<1>], dones: &[Tensor<1>], las
 
 /// Scales all gradients together so their global L2 norm is at most `max_norm` (torch's
 /// clip_grad_norm_; Burn's own clipping works per parameter).
-fn clip_grad_norm<M: Module>(m: &M, mut grads: GradientsParams, max_norm: f32) -> GradientsParams {
+pub(crate) fn clip_grad_norm<M: Module>(m: &M, mut grads: GradientsParams, max_norm: f32) -> GradientsParams {
     struct SqNorm<'a> {
         grads: &'a GradientsParams,
         acc: Option<Tensor<1>>,

@@ -1,0 +1,328 @@
+//! Stage 2 (SPEC): the stereo-vision student, its loss, the behaviour-cloning update and the DAgger
+//! rule. The student sees only the two camera views and the hand's pose; it imitates the teacher's
+//! actions and, as a training aid, regresses the box's pose from each view.
+//!
+//! | tensor   | shape           | meaning                                              | unit    |
+//! |----------|-----------------|------------------------------------------------------|---------|
+//! | images   | (n, 6, H, W)    | left RGB, then right RGB, in [0, 1]                  |         |
+//! | hand     | (n, 7)          | the hand's position and quaternion                   | m, wxyz |
+//! | action   | (n, 6)          | the student's (or teacher's) action                  |         |
+//! | box_pose | (n, 7)          | the box's position and quaternion (pose head target) | m, wxyz |
+
+use super::nets::Mlp;
+use super::ppo::{adam, clip_grad_norm};
+use crate::config::BcConfig;
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::relu;
+use burn::tensor::{DType, Device, Int, Tensor};
+
+/// The CNN applied to each view: (n, 3, H, W) -> (n, channels * pool^2) features.
+#[derive(Module, Debug)]
+pub struct Encoder {
+    convs: Vec<Conv2d>,
+    norms: Vec<BatchNorm>,
+    pool: AdaptiveAvgPool2d,
+}
+
+impl Encoder {
+    fn new(cfg: &BcConfig, dev: &Device) -> Self {
+        let chans: Vec<usize> = std::iter::once(3).chain(cfg.conv_channels.iter().copied()).collect();
+        let convs = chans
+            .windows(2)
+            .enumerate()
+            .map(|(i, c)| Conv2dConfig::new([c[0], c[1]], [3, 3]).with_stride(if i == 0 { [1, 1] } else { [2, 2] }).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(dev))
+            .collect();
+        let norms = cfg.conv_channels.iter().map(|&c| BatchNormConfig::new(c).init(dev)).collect();
+        Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init() }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (conv, norm)| relu(norm.forward(conv.forward(x))));
+        self.pool.forward(x).flatten(1, 3) // (n, channels * pool^2)
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Student {
+    encoder: Encoder,
+    fusion: Linear,
+    dropout: Dropout,
+    action: Mlp,
+    pose: Mlp,
+}
+
+/// What the student says about a batch.
+pub struct StudentOut {
+    /// (n, 6)
+    pub action: Tensor<2>,
+    /// The box pose (n, 7) read from the left and from the right view.
+    pub pose: [Tensor<2>; 2],
+}
+
+impl Student {
+    pub fn new(cfg: &BcConfig, dev: &Device) -> Self {
+        let features = cfg.conv_channels.last().copied().unwrap_or(3) * cfg.pool * cfg.pool;
+        Self {
+            encoder: Encoder::new(cfg, dev),
+            fusion: LinearConfig::new(2 * features, cfg.fusion).init(dev),
+            dropout: DropoutConfig::new(cfg.dropout).init(),
+            action: Mlp::new(cfg.fusion + 7, &cfg.action_hidden, 6, dev),
+            pose: Mlp::new(features, &cfg.pose_hidden, 7, dev),
+        }
+    }
+
+    /// images (n, 6, H, W), hand (n, 7).
+    pub fn forward(&self, images: Tensor<4>, hand: Tensor<2>) -> StudentOut {
+        let [n, _, h, w] = images.dims();
+        // both views through the shared CNN in one batch: rows 2i (left) and 2i + 1 (right)
+        let f = self.encoder.forward(images.reshape([2 * n, 3, h, w]));
+        let per_view = f.dims()[1];
+        let both = f.reshape([n, 2 * per_view]); // (n, left features | right features)
+        let fused = self.dropout.forward(relu(self.fusion.forward(both.clone())));
+        let action = self.action.forward(Tensor::cat(vec![fused, hand], 1));
+        let view = |k: usize| self.pose.forward(both.clone().narrow(1, k * per_view, per_view));
+        StudentOut { action, pose: [view(0), view(1)] }
+    }
+}
+
+/// The FIFO experience buffer: the newest `capacity` samples (one per environment and step) on the
+/// networks' device; the oldest go first. Images are kept in f16: half the bytes of f32 and exact
+/// for 8-bit camera colours to 1/2048.
+///
+/// | tensor   | shape                  | dtype |
+/// |----------|------------------------|-------|
+/// | images   | (capacity, 6 H W)      | f16   |
+/// | hand     | (capacity, 7)          | f32   |
+/// | box_pose | (capacity, 7)          | f32   |
+/// | teacher  | (capacity, 6)          | f32   |
+pub struct Buffer {
+    image: [usize; 3],
+    capacity: usize,
+    len: usize,
+    /// Where the next sample goes (the ring's head).
+    next: usize,
+    images: Tensor<2>,
+    hand: Tensor<2>,
+    box_pose: Tensor<2>,
+    teacher: Tensor<2>,
+}
+
+/// A mini-batch drawn from the buffer, in f32: images (b, 6, H, W), hand and box pose (b, 7),
+/// teacher action (b, 6).
+pub struct Batch {
+    pub images: Tensor<4>,
+    pub hand: Tensor<2>,
+    pub box_pose: Tensor<2>,
+    pub teacher: Tensor<2>,
+}
+
+impl Buffer {
+    /// Room for `capacity` samples of images (channels, height, width).
+    pub fn new(capacity: usize, image: [usize; 3], dev: &Device) -> Self {
+        let z = |w: usize| Tensor::<2>::zeros([capacity, w], dev);
+        Self { image, capacity, len: 0, next: 0, images: z(image.iter().product()).cast(DType::F16), hand: z(7), box_pose: z(7), teacher: z(6) }
+    }
+
+    /// Samples held (at most the capacity).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Bytes the buffer's tensors hold.
+    pub fn bytes(&self) -> usize {
+        self.capacity * (2 * self.image.iter().product::<usize>() + 4 * (7 + 7 + 6))
+    }
+
+    /// Appends one step of every environment (n rows each, n <= capacity), over the oldest samples
+    /// once full.
+    pub fn push(&mut self, b: Batch) {
+        let n = b.hand.dims()[0];
+        assert!(n <= self.capacity, "a step of {n} samples does not fit a buffer of {}", self.capacity);
+        let flat = b.images.reshape([n, self.image.iter().product::<usize>()]).cast(DType::F16);
+        // the ring's head, split where it wraps
+        let first = n.min(self.capacity - self.next);
+        for (rows, at) in [(0..first, self.next), (first..n, 0)] {
+            if rows.is_empty() {
+                continue;
+            }
+            let dst = at..at + rows.len();
+            let put = |buf: &mut Tensor<2>, src: &Tensor<2>| {
+                let w = src.dims()[1];
+                *buf = buf.clone().slice_assign([dst.clone(), 0..w], src.clone().slice([rows.clone(), 0..w]));
+            };
+            put(&mut self.images, &flat);
+            put(&mut self.hand, &b.hand);
+            put(&mut self.box_pose, &b.box_pose);
+            put(&mut self.teacher, &b.teacher);
+        }
+        self.next = (self.next + n) % self.capacity;
+        self.len = (self.len + n).min(self.capacity);
+    }
+
+    /// The samples at `idx` (each < len), as f32.
+    pub fn batch(&self, idx: Tensor<1, Int>) -> Batch {
+        let b = idx.dims()[0];
+        let [c, h, w] = self.image;
+        let pick = |t: &Tensor<2>| t.clone().select(0, idx.clone());
+        Batch { images: pick(&self.images).cast(DType::F32).reshape([b, c, h, w]), hand: pick(&self.hand), box_pose: pick(&self.box_pose), teacher: pick(&self.teacher) }
+    }
+}
+
+/// The pose head's loss: MSE of the position plus mean(1 - |<q_pred, q>|) of the normalised
+/// quaternions (the sign of a quaternion does not matter).
+pub fn pose_loss(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+    let pos = (pred.clone().narrow(1, 0, 3) - target.clone().narrow(1, 0, 3)).square().mean();
+    let q = pred.narrow(1, 3, 4);
+    let q = q.clone() / (q.square().sum_dim(1).sqrt() + 1e-8);
+    let dot = (q * target.narrow(1, 3, 4)).sum_dim(1).abs();
+    pos + (dot.neg() + 1.0).mean()
+}
+
+/// The DAgger fallback: per environment, the student's action where it is within `threshold` of the
+/// teacher's, else the teacher's. Returns the executed actions (n, 6) and 1.0 where the student's ran.
+pub fn dagger(student: Tensor<2>, teacher: Tensor<2>, threshold: f32) -> (Tensor<2>, Tensor<1>) {
+    let near = (student.clone() - teacher.clone()).square().sum_dim(1).sqrt().lower_elem(threshold); // (n, 1)
+    let used = near.clone().float().squeeze_dim::<1>(1);
+    (teacher.mask_where(near.expand(student.dims()), student), used)
+}
+
+/// Losses of one update (means over the batch).
+#[derive(Debug, Clone, Copy)]
+pub struct BcStats {
+    pub action_loss: f32,
+    pub pose_loss: f32,
+}
+
+/// The student and its optimizer.
+pub struct Bc {
+    pub cfg: BcConfig,
+    /// On the autodiff variant of `device`.
+    pub model: Student,
+    pub opt: ModuleOptimizer,
+    pub device: Device,
+}
+
+impl Bc {
+    pub fn new(cfg: &BcConfig, device: &Device) -> Self {
+        Self { cfg: cfg.clone(), model: Student::new(cfg, &device.clone().autodiff()), opt: adam().init(), device: device.clone() }
+    }
+
+    /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + the pose
+    /// loss of each view, the gradients clipped to `max_grad_norm` before the step.
+    pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> BcStats {
+        let ad = |t: Tensor<2>| t.autodiff();
+        let out = self.model.forward(images.autodiff(), ad(hand));
+        let action_loss = (out.action - ad(teacher)).square().mean();
+        let [left, right] = out.pose;
+        let pose = pose_loss(left, ad(box_pose.clone())) + pose_loss(right, ad(box_pose));
+        let loss = action_loss.clone() + pose.clone();
+        let grads = clip_grad_norm(&self.model, GradientsParams::from_grads(loss.backward(), &self.model), self.cfg.max_grad_norm);
+        self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
+        let read = |t: Tensor<1>| t.detach().without_autodiff().into_scalar::<f32>();
+        BcStats { action_loss: read(action_loss), pose_loss: read(pose) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Distribution, TensorData};
+
+    fn t2(v: &[f32], shape: [usize; 2]) -> Tensor<2> {
+        Tensor::from_data(TensorData::new(v.to_vec(), shape), &Device::flex())
+    }
+
+    fn vals<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    #[test]
+    fn the_student_has_specs_shapes() {
+        let dev = Device::flex();
+        let s = Student::new(&BcConfig::default(), &dev);
+        let out = s.forward(Tensor::random([3, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([3, 7], &dev));
+        assert_eq!((out.action.dims(), out.pose[0].dims(), out.pose[1].dims()), ([3, 6], [3, 7], [3, 7]));
+        // 64 -> 64 -> 32 -> 16 pixels, 32 channels pooled to 4 x 4: 512 features per view, fused from 1024
+        assert_eq!(s.fusion.weight.dims(), [1024, 512]);
+        assert_eq!(s.pose.hidden(), vec![64, 64]);
+        assert_eq!(s.action.hidden(), vec![128, 128, 64]);
+    }
+
+    #[test]
+    fn pose_loss_is_zero_at_the_target_whatever_the_quaternions_sign_or_norm() {
+        let target = t2(&[0.4, 0.1, 0.03, 0.0, 1.0, 0.0, 0.0], [1, 7]);
+        let flipped = t2(&[0.4, 0.1, 0.03, 0.0, -2.0, 0.0, 0.0], [1, 7]);
+        assert!(vals(pose_loss(flipped, target.clone()))[0].abs() < 1e-6);
+        // 0.1 m off in x and a quarter turn about z: 0.01 / 3 + 1 - cos(pi / 4)
+        let off = t2(&[0.5, 0.1, 0.03, 0.0, 0.7071068, 0.7071068, 0.0], [1, 7]);
+        let want = 0.01 / 3.0 + 1.0 - std::f32::consts::FRAC_1_SQRT_2;
+        assert!((vals(pose_loss(off, target))[0] - want).abs() < 1e-5);
+    }
+
+    #[test]
+    fn dagger_executes_the_students_action_only_near_the_teachers() {
+        let teacher = t2(&[0.0; 12], [2, 6]);
+        // env 0 is 0.5 from the teacher, env 1 is 1.5 away
+        let student = t2(&[0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.9, 1.2, 0.0, 0.0], [2, 6]);
+        let (act, used) = dagger(student, teacher, 1.0);
+        assert_eq!(vals(used), vec![1.0, 0.0]);
+        assert_eq!(vals(act), vec![0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+
+    /// A step of `n` environments whose every number is `v`.
+    fn step(n: usize, v: f32) -> Batch {
+        let dev = Device::flex();
+        Batch { images: Tensor::full([n, 6, 4, 4], v, &dev), hand: Tensor::full([n, 7], v, &dev), box_pose: Tensor::full([n, 7], v, &dev), teacher: Tensor::full([n, 6], v, &dev) }
+    }
+
+    #[test]
+    fn the_buffer_drops_its_oldest_step_when_full() {
+        let dev = Device::flex();
+        // 3 steps of 2 environments
+        let mut buf = Buffer::new(6, [6, 4, 4], &dev);
+        for k in 1..=4 {
+            buf.push(step(2, k as f32 / 8.0));
+            assert_eq!(buf.len(), (2 * k).min(6));
+        }
+        let all = buf.batch(Tensor::from_data(TensorData::new((0..6i64).collect::<Vec<_>>(), [6]), &dev));
+        let mut held: Vec<f32> = vals(all.hand).chunks(7).map(|r| r[0]).collect();
+        held.sort_by(f32::total_cmp);
+        assert_eq!(held, vec![0.25, 0.25, 0.375, 0.375, 0.5, 0.5], "steps 2, 3, 4 remain");
+        // every field of a sample travels together, the images through f16 exactly (k / 8)
+        let img = vals(all.images);
+        for (i, &h) in vals(all.teacher).iter().step_by(6).enumerate() {
+            assert!(img[i * 96..(i + 1) * 96].iter().all(|&x| x == h), "sample {i}");
+        }
+        assert_eq!(buf.bytes(), 6 * (2 * 96 + 4 * 20));
+    }
+
+    #[test]
+    fn the_student_learns_a_handful_of_buffered_steps() {
+        let dev = Device::flex();
+        dev.seed(3);
+        let mut bc = Bc::new(&BcConfig::default(), &dev);
+        // two steps of 4 environments, buffered, then learned from
+        let mut buf = Buffer::new(100, [6, 64, 64], &dev);
+        for _ in 0..2 {
+            let r = |shape: [usize; 2], lo: f32| Tensor::<2>::random(shape, Distribution::Uniform(lo as f64, 1.0), &dev);
+            buf.push(Batch { images: Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), hand: r([4, 7], -1.0), box_pose: r([4, 7], -1.0), teacher: r([4, 6], -1.0) });
+        }
+        let all = Tensor::from_data(TensorData::new((0..8i64).collect::<Vec<_>>(), [8]), &dev);
+        let losses: Vec<f32> = (0..60)
+            .map(|_| {
+                let b = buf.batch(all.clone());
+                bc.update(b.images, b.hand, b.box_pose, b.teacher).action_loss
+            })
+            .collect();
+        println!("action loss over 60 updates: {losses:.3?}");
+        assert!(losses[59] < 0.2 * losses[0], "the action loss went from {} to {}", losses[0], losses[59]);
+    }
+}
