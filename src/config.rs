@@ -253,6 +253,8 @@ impl TaskConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BcConfig {
+    /// Environments collecting the student's experience (-B).
+    pub num_envs: usize,
     /// Output channels of the shared CNN's 3x3 convolutions (the first stride 1, the others 2), each
     /// followed by BatchNorm and ReLU.
     pub conv_channels: Vec<usize>,
@@ -276,6 +278,7 @@ pub struct BcConfig {
 impl Default for BcConfig {
     fn default() -> Self {
         Self {
+            num_envs: 10,
             conv_channels: vec![8, 16, 32],
             pool: 4,
             fusion: 512,
@@ -507,8 +510,8 @@ impl Config {
         }
         r.scene_camera.check("render.scene_camera")?;
         let b = &self.bc;
-        if b.conv_channels.is_empty() || b.conv_channels.contains(&0) || b.pool == 0 || b.fusion == 0 || b.action_hidden.contains(&0) || b.pose_hidden.contains(&0) {
-            bail!("bc: conv_channels must be nonempty, and every width (conv_channels, pool, fusion, action_hidden, pose_hidden) at least 1");
+        if b.num_envs == 0 || b.conv_channels.is_empty() || b.conv_channels.contains(&0) || b.pool == 0 || b.fusion == 0 || b.action_hidden.contains(&0) || b.pose_hidden.contains(&0) {
+            bail!("bc: num_envs must be at least 1, conv_channels nonempty, and every width (conv_channels, pool, fusion, action_hidden, pose_hidden) at least 1");
         }
         if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0) {
             bail!("bc: dropout must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");

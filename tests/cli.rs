@@ -137,6 +137,8 @@ fn bench_json_has_the_contract_fields() {
     bench_json("env", "env_steps_per_s", &[]);
     let v = bench_json("render", "frames_per_s", &[]);
     assert_eq!((v["frames"].as_u64(), v["width"].as_u64(), v["height"].as_u64(), v["cameras"].as_u64()), (Some(128), Some(64), Some(64), Some(2)));
+    let v = bench_json("bc", "collect_steps_per_s", &["--batch", "8"]);
+    assert!(v["update_ms"].as_f64().unwrap() > 0.0 && v["batch"].as_u64() == Some(8) && v["device"].as_str().is_some(), "{v}");
 }
 
 #[test]

@@ -4,10 +4,15 @@
 //! drawn by Burn on the device each step.
 //! render: the student's stereo pair of every environment (one frame = both images of one
 //! environment), rendered --steps times from a reset scene.
+//! bc: one student update (forward, losses, backward, grad-norm clip, Adam) on a mini-batch of
+//! --batch samples, on the networks' device (--nn-device), timed --steps times after --warmup; and
+//! collection: --envs environments stepped under the teacher's and the student's actions with the
+//! student's views rendered every step.
 //! `--json` prints one object on stdout: bench, envs, steps, seconds, env_steps_per_s, adapter,
 //! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env substeps and
 //! stages_ms (each stage of the step alone, ms per call); for render frames, frames_per_s, width,
-//! height, cameras, triangles. A public contract: extend only.
+//! height, cameras, triangles; for bc update_ms, updates, collect_steps_per_s (seconds: the timed
+//! collection), device, batch. A public contract: extend only.
 
 use crate::config::Config;
 use crate::cpu;
@@ -24,9 +29,9 @@ pub struct Args {
     /// What to measure.
     #[arg(value_enum)]
     pub what: What,
-    /// Parallel environments.
-    #[arg(long, default_value_t = 2048)]
-    pub envs: usize,
+    /// Parallel environments (default: 2048; for bc, bc.num_envs, 10).
+    #[arg(long)]
+    pub envs: Option<usize>,
     /// Timed control steps on the GPU (after --warmup untimed ones).
     #[arg(long, default_value_t = 200)]
     pub steps: usize,
@@ -39,6 +44,12 @@ pub struct Args {
     /// One JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
+    /// bc: samples in the timed mini-batch (SPEC: a tenth of the full buffer of 1000 x 10).
+    #[arg(long, default_value_t = 1000)]
+    pub batch: usize,
+    /// bc: where the student runs.
+    #[arg(long, value_enum, default_value_t = super::train::NnDevice::Auto)]
+    pub nn_device: super::train::NnDevice,
 }
 
 #[derive(clap::ValueEnum, Clone, Debug)]
@@ -46,16 +57,19 @@ pub enum What {
     Physics,
     Env,
     Render,
+    Bc,
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
-    if args.envs == 0 || args.steps == 0 {
+    let n = args.envs.unwrap_or(if matches!(args.what, What::Bc) { cfg.bc.num_envs } else { 2048 });
+    if n == 0 || args.steps == 0 {
         bail!("--envs and --steps must be at least 1");
     }
     match args.what {
-        What::Physics => physics(cfg, args),
-        What::Env => env(cfg, args),
-        What::Render => render(cfg, args),
+        What::Physics => physics(cfg, args, n),
+        What::Env => env(cfg, args, n),
+        What::Render => render(cfg, args, n),
+        What::Bc => bc(cfg, args, n),
     }
 }
 
@@ -73,10 +87,10 @@ fn timed(gpu: &crate::gpu::Gpu, warmup: usize, steps: usize, mut f: impl FnMut()
     Ok(t0.elapsed().as_secs_f64())
 }
 
-fn env(cfg: &Config, args: &Args) -> Result<()> {
-    let mut env = GraspEnv::new(cfg, args.envs)?;
+fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
+    let mut env = GraspEnv::new(cfg, n)?;
     env.reset(true)?;
-    let (n, device) = (args.envs, env.sim.gpu.device.clone());
+    let device = env.sim.gpu.device.clone();
     let random_actions = || Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
     let seconds = timed(env.sim.gpu, args.warmup, args.steps, || {
         env.step(random_actions()).expect("actions have the env's shape");
@@ -112,18 +126,18 @@ fn env(cfg: &Config, args: &Args) -> Result<()> {
     Ok(())
 }
 
-fn render(cfg: &Config, args: &Args) -> Result<()> {
-    let (env, renderer) = super::render::reset_scene(cfg, args.envs)?;
-    let views = renderer.student(args.envs)?;
+fn render(cfg: &Config, args: &Args, n: usize) -> Result<()> {
+    let (env, renderer) = super::render::reset_scene(cfg, n)?;
+    let views = renderer.student(n)?;
     let seconds = timed(env.sim.gpu, args.warmup, args.steps, || renderer.render(&env.state, &views))?;
-    let frames = args.envs * args.steps;
+    let frames = n * args.steps;
     let rate = frames as f64 / seconds;
     let [_, ch, h, w] = views.shape;
     let adapter = &env.sim.gpu.adapter;
     if args.json {
         println!(
             "{}",
-            json!({"bench": "render", "envs": args.envs, "steps": args.steps, "seconds": seconds, "frames": frames, "frames_per_s": rate,
+            json!({"bench": "render", "envs": n, "steps": args.steps, "seconds": seconds, "frames": frames, "frames_per_s": rate,
                    "width": w, "height": h, "cameras": ch / 3, "triangles": renderer.tris.len(),
                    "adapter": adapter.name, "backend": format!("{:?}", adapter.backend)})
         );
@@ -132,7 +146,7 @@ fn render(cfg: &Config, args: &Args) -> Result<()> {
             "render on {} ({:?}): {} envs x {} frames ({} cameras of {w} x {h}, {} triangles) in {seconds:.3} s = {rate:.0} frames/s",
             adapter.name,
             adapter.backend,
-            args.envs,
+            n,
             args.steps,
             ch / 3,
             renderer.tris.len()
@@ -141,9 +155,77 @@ fn render(cfg: &Config, args: &Args) -> Result<()> {
     Ok(())
 }
 
-fn physics(cfg: &Config, args: &Args) -> Result<()> {
+fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
+    use crate::rl::bc::{Bc, dagger};
+    use burn::module::Module;
+    use crate::rl::nets::ActorCritic;
+    if args.batch == 0 {
+        bail!("--batch must be at least 1");
+    }
+    let (mut env, renderer) = super::render::reset_scene(cfg, n)?;
+    let gpu = env.sim.gpu;
+    let (nn, on_cpu) = args.nn_device.pick(gpu);
+    let views = renderer.student(n)?;
+    let [_, ch, h, w] = views.shape;
+    let mut student = Bc::new(&cfg.bc, &nn);
+    let b = args.batch;
+    let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &nn);
+    let images = Tensor::<4>::random([b, ch, h, w], Distribution::Uniform(0.0, 1.0), &nn);
+    let (hand, box_pose, teacher) = (r([b, 7]), r([b, 7]), r([b, 6]));
+    let sync = || nn.sync().map_err(|e| anyhow::anyhow!("{e:?}"));
+    for _ in 0..args.warmup.min(1) {
+        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
+    }
+    sync()?;
+    let updates = args.steps.min(10);
+    let t0 = Instant::now();
+    for _ in 0..updates {
+        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
+    }
+    sync()?;
+    let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
+
+    // Collection: the teacher (an untrained actor of the config's shape: the cost is the same) and
+    // the student act, DAgger picks, the environments step, the views are rendered for the next one.
+    let p = &cfg.ppo;
+    let actor = ActorCritic::new(crate::task::gpu::N_OBS, 6, &p.actor_hidden, &p.critic_hidden, p.init_std, &nn).actor;
+    let net = student.model.valid();
+    let mut obs = env.reset(false)?.get("policy").expect("policy observations").clone();
+    let mut step = || -> Result<()> {
+        env.sim.kinematics(&env.state);
+        renderer.render(&env.state, &views);
+        let img = renderer.images(&views).remove(0).to_device(&nn);
+        let hand = Tensor::<2>::zeros([n, 7], &nn);
+        let (act, _) = dagger(net.forward(img, hand).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
+        obs = env.step(act.to_device(&gpu.device))?.obs.get("policy").expect("policy observations").clone();
+        Ok(())
+    };
+    for _ in 0..args.warmup {
+        step()?;
+    }
+    gpu.sync()?;
+    let t0 = Instant::now();
+    for _ in 0..args.steps {
+        step()?;
+    }
+    gpu.sync()?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let collect = args.steps as f64 / seconds;
+    let device = if on_cpu { "cpu (Burn flex)".to_string() } else { format!("gpu ({})", gpu.adapter.name) };
+    if args.json {
+        println!(
+            "{}",
+            json!({"bench": "bc", "envs": n, "steps": args.steps, "seconds": seconds, "update_ms": update_ms, "updates": updates, "collect_steps_per_s": collect,
+                   "device": device, "batch": b, "adapter": gpu.adapter.name, "backend": format!("{:?}", gpu.adapter.backend)})
+        );
+    } else {
+        println!("student update on {device}: {update_ms:.0} ms per {b}-sample mini-batch (mean of {updates}); collection at {n} envs with rendering: {collect:.1} steps/s");
+    }
+    Ok(())
+}
+
+fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let sim = Sim::new(cfg)?;
-    let n = args.envs;
     // The home pose, each environment driven towards its own nearby target.
     let qpos = cfg.control.default_qpos.repeat(n);
     let ctrl = bench_targets(&qpos);
