@@ -307,6 +307,9 @@ pub struct EvalConfig {
     pub carry_pos: [f32; 3],
     /// The home phase's hand pose: position (m) and quaternion (w, x, y, z), gripper open.
     pub home_pose: [f32; 7],
+    /// Each phase moves the hand's target from the previous phase's to its own over this fraction of
+    /// the phase, then holds it (0: jump at once, as the reference does).
+    pub ramp: f32,
     /// Success: at the end of the lift phase the box centre is at least this far above its start (m)...
     pub success_height: f32,
     /// ...and between the fingers: it projects onto the segment between the two fingertip pads, at
@@ -326,6 +329,7 @@ impl Default for EvalConfig {
             lift_height: 0.3,
             carry_pos: [0.3, 0.0, 0.4],
             home_pose: [0.2, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0],
+            ramp: 0.8,
             success_height: 0.15,
             success_radius: 0.05,
             video_fps: 50.0,
@@ -519,6 +523,9 @@ impl Config {
         let e = &self.eval;
         if e.num_envs == 0 || e.script_steps < 4 || e.script_steps % 4 != 0 || !(1..=64).contains(&e.camera_scale) {
             bail!("eval.num_envs must be at least 1, eval.script_steps a positive multiple of 4, eval.camera_scale in 1..=64");
+        }
+        if !(0.0..=1.0).contains(&e.ramp) {
+            bail!("eval.ramp must be in [0, 1], got {}", e.ramp);
         }
         let finite = [e.lift_height, e.success_height, e.success_radius, e.video_fps].iter().chain(&e.carry_pos).chain(&e.home_pose).all(|x| x.is_finite());
         let q = &e.home_pose[3..];

@@ -88,8 +88,9 @@ struct EnvReport {
     lift: f32,
     success: bool,
     /// null, or why it failed: "pose" (the policy's episode moved the box by more than 1 cm or turned
-    /// it by more than 10 degrees), "grasp" (the box rose less than 2 cm), "slip" (it rose, but is not
-    /// high enough or not between the fingers at the end of the lift).
+    /// it by more than 10 degrees, or ended without the box between the open fingers), "grasp" (the
+    /// box rose less than 2 cm), "slip" (it rose, but is not high enough or not between the fingers
+    /// at the end of the lift).
     failure: Option<&'static str>,
 }
 
@@ -351,9 +352,10 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
             let turned = turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]);
             let rise = lift.box_pose[2] - s0.box_pose[2];
             let success = script.lifted(s0.box_pose[2], lift);
+            let straddled = crate::task::script::between([pol.box_pose[0], pol.box_pose[1], pol.box_pose[2]], pol.pads, cfg.eval.success_radius);
             let failure = match () {
                 _ if success => None,
-                _ if moved > 0.01 || turned > 10.0 => Some("pose"),
+                _ if moved > 0.01 || turned > 10.0 || !straddled => Some("pose"),
                 _ if rise < 0.02 => Some("grasp"),
                 _ => Some("slip"),
             };

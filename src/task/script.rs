@@ -117,15 +117,31 @@ impl Script {
         }
     }
 
-    /// Scripted step `k` of every environment of `s`: at the first step of a phase its targets go to
-    /// `s.ik_goal`; then the full IK with the phase's gripper, and one control step of physics.
-    pub fn step(&self, sim: &Sim, s: &State, reached: &[[f32; 7]], k: usize) {
-        let phase = self.phase(k);
-        if k == 0 || self.phase(k - 1) != phase {
-            let goal: Vec<f32> = reached.iter().flat_map(|r| self.target(phase, *r)).collect();
-            sim.gpu.write(&s.ik_goal, &goal);
+    /// The hand's target at scripted step `k`: it moves from the previous phase's target (the reached
+    /// pose before the first) to this phase's over the first `ramp` of the phase, straight in
+    /// position and along the shorter arc in orientation, then holds it.
+    pub fn target_at(&self, k: usize, reached: [f32; 7]) -> [f32; 7] {
+        let quarter = self.cfg.script_steps / 4;
+        let (phase, into) = (self.phase(k), k % quarter);
+        let to = self.target(phase, reached);
+        let ramp = (self.cfg.ramp * quarter as f32).round() as usize;
+        if into + 1 >= ramp {
+            return to;
         }
-        sim.reach(s, phase.closed());
+        let from = if k < quarter { reached } else { self.target(self.phase(k - quarter), reached) };
+        let t = (into + 1) as f32 / ramp as f32;
+        let sign = if (3..7).map(|i| from[i] * to[i]).sum::<f32>() < 0.0 { -1.0 } else { 1.0 };
+        let q = quat_normalize(std::array::from_fn(|i| (1.0 - t) * sign * from[3 + i] + t * to[3 + i]));
+        let p: [f32; 3] = std::array::from_fn(|i| from[i] + t * (to[i] - from[i]));
+        [p[0], p[1], p[2], q[0], q[1], q[2], q[3]]
+    }
+
+    /// Scripted step `k` of every environment of `s`: the step's targets go to `s.ik_goal`; then the
+    /// full IK with the phase's gripper, and one control step of physics.
+    pub fn step(&self, sim: &Sim, s: &State, reached: &[[f32; 7]], k: usize) {
+        let goal: Vec<f32> = reached.iter().flat_map(|r| self.target_at(k, *r)).collect();
+        sim.gpu.write(&s.ik_goal, &goal);
+        sim.reach(s, self.phase(k).closed());
         sim.physics(s);
     }
 
@@ -159,6 +175,23 @@ mod tests {
         assert_eq!(s.target(Phase::Lift, r), [0.4, -0.1, 0.12 + 0.3, 0.0, 1.0, 0.0, 0.0]);
         assert_eq!(s.target(Phase::Carry, [0.4, -0.1, 0.12, 0.0, 0.6, 0.8, 0.0]), [0.3, 0.0, 0.4, 0.0, 0.6, 0.8, 0.0]);
         assert_eq!(s.target(Phase::Home, r), [0.2, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn each_phase_ramps_its_target_from_the_last_one_then_holds_it() {
+        let s = Script::new(&EvalConfig::default()); // 125 steps a phase, ramps of 100
+        let r = [0.4, -0.1, 0.12, 0.0, 1.0, 0.0, 0.0];
+        assert_eq!(s.target_at(0, r), r, "the close phase holds the reached pose");
+        let z = |k: usize| s.target_at(k, r)[2];
+        assert!((z(125) - (0.12 + 0.003)).abs() < 1e-6 && (z(174) - 0.27).abs() < 1e-6, "lift: {} {}", z(125), z(174));
+        assert_eq!(s.target_at(224, r), s.target(Phase::Lift, r));
+        assert_eq!(s.target_at(249, r), s.target(Phase::Lift, r));
+        // home turns from the reached orientation to its own along the shorter arc, unit length
+        let turned = [0.4, -0.1, 0.12, 0.0, -0.6, -0.8, 0.0];
+        let q = s.target_at(375 + 49, turned);
+        let norm: f32 = q[3..].iter().map(|x| x * x).sum();
+        assert!((norm - 1.0).abs() < 1e-5 && q[4] > 0.0, "halfway home: {q:?}");
+        assert_eq!(s.target_at(499, turned), s.target(Phase::Home, turned));
     }
 
     #[test]
