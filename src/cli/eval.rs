@@ -309,8 +309,8 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let mut recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{prefix:>6} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").unwrap().progress_chars("#>."));
+    // Off a terminal the bar is hidden: one line per phase instead.
     let phase_done = |phase: Phase, k: usize| {
-        bar.set_prefix(phase.name());
         if bar.is_hidden() {
             eprintln!("{} done: {k}/{total} steps, {:.1} s", phase.name(), t0.elapsed().as_secs_f64());
         }
@@ -335,9 +335,10 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         if let Some(r) = recorder.as_mut() {
             r.frame(&env, policy_steps + k)?;
         }
+        let phase = script.phase(k);
+        bar.set_prefix(phase.name());
         script.step(&env.sim, &env.state, &reached, k);
         bar.inc(1);
-        let phase = script.phase(k);
         if k + 1 == cfg.eval.script_steps || script.phase(k + 1) != phase {
             ends.push(snapshot(&env.sim, &env.state, &env.opt)?);
             phase_done(phase, policy_steps + k + 1);

@@ -25,7 +25,6 @@ pub enum Phase {
 }
 
 impl Phase {
-    pub const ALL: [Phase; 5] = [Phase::Policy, Phase::Close, Phase::Lift, Phase::Carry, Phase::Home];
     pub const SCRIPTED: [Phase; 4] = [Phase::Close, Phase::Lift, Phase::Carry, Phase::Home];
 
     pub fn name(self) -> &'static str {
