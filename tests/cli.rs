@@ -1,20 +1,15 @@
 //! The command line as a user meets it: the example trace, bad inputs, a missing robot, no GPU.
 
+mod common;
+
+use common::{bin, stderr};
 use std::path::PathBuf;
 use std::process::{Command, Output};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_grasp-gpu"))
-}
 
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("grasp-gpu-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// Our own diagnostic lines (drivers may print their own noise to stderr too).

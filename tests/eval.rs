@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{Rng, down};
+use common::{Rng, bin, down, stderr};
 use grasp_gpu::config::Config;
 use grasp_gpu::rl::import::load_rsl_rl;
 use grasp_gpu::rl::nets::ActorCritic;
@@ -13,20 +13,12 @@ use grasp_gpu::task::script::{Script, snapshot};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_grasp-gpu"))
-}
-
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("grasp-gpu-eval-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join(name);
     let _ = std::fs::remove_dir_all(&p);
     p
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn fixtures() -> PathBuf {

@@ -188,7 +188,7 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     // Collection: the teacher (an untrained actor of the config's shape: the cost is the same) and
     // the student act, DAgger picks, the environments step, the views are rendered for the next one.
     let p = &cfg.ppo;
-    let actor = ActorCritic::new(crate::task::gpu::N_OBS, 6, &p.actor_hidden, &p.critic_hidden, p.init_std, &nn).actor;
+    let actor = ActorCritic::new(env.obs_groups()[0].1, env.num_actions(), &p.actor_hidden, &p.critic_hidden, p.init_std, &nn).actor;
     let net = student.model.valid();
     let mut obs = env.reset(false)?.get("policy").expect("policy observations").clone();
     let mut step = || -> Result<()> {

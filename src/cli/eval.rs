@@ -6,14 +6,13 @@
 use super::InputError;
 use super::train::{NnDevice, Stage};
 use crate::config::Config;
-use crate::render::image::{tile_rgb8, write_rgb8_png};
+use crate::render::image::{tile_rgb8, tile_size, write_rgb8_png};
 use crate::render::video::Video;
 use crate::render::{Renderer, Views};
 use crate::rl::env::VecEnv;
 use crate::rl::nets::ActorCritic;
 use crate::rl::{checkpoint, import};
 use crate::task::grasp::GraspEnv;
-use crate::task::gpu::N_OBS;
 use crate::task::script::{Phase, Script, Snapshot, snapshot};
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -187,14 +186,15 @@ fn writable(dir: &Path) -> bool {
     ok
 }
 
-/// The teacher of the checkpoint (ours or rsl_rl's), on `dev`.
-fn load_teacher(inp: &Inputs, dev: &burn::tensor::Device) -> Result<ActorCritic> {
+/// The teacher of the checkpoint (ours or rsl_rl's) for `env`'s observations and actions, on `dev`.
+fn load_teacher(inp: &Inputs, env: &GraspEnv, dev: &burn::tensor::Device) -> Result<ActorCritic> {
     let p = &inp.cfg.ppo;
-    let model = ActorCritic::new(N_OBS, 6, &p.actor_hidden, &p.critic_hidden, p.init_std, dev);
+    let (obs, act) = (env.obs_groups()[0].1, env.num_actions());
+    let model = ActorCritic::new(obs, act, &p.actor_hidden, &p.critic_hidden, p.init_std, dev);
     let model = if import::is_pytorch(&inp.checkpoint) {
         import::load_rsl_rl(&inp.checkpoint, model)
     } else {
-        checkpoint::load_networks(&inp.checkpoint, model, p, N_OBS, 6)
+        checkpoint::load_networks(&inp.checkpoint, model, p, obs, act)
     };
     model.map_err(InputError::wrap)
 }
@@ -226,7 +226,7 @@ impl Recorder {
         let cols = (n as f64).sqrt().ceil() as usize;
         let scale = cfg.eval.camera_scale.min((1280 / (cols * w)).max(1));
         let [_, _, sh, sw] = scene.shape;
-        let tiled = (cols * w * scale, n.div_ceil(cols) * h * scale);
+        let tiled = tile_size(n, cols, w, h, scale);
         let videos = [
             Video::create(&paths[0], sw, sh, fps)?,
             Video::create(&paths[1], tiled.0, tiled.1, fps)?,
@@ -292,7 +292,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let mut env = GraspEnv::new(cfg, inp.n_env)?;
     let gpu = env.sim.gpu;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
-    let model = load_teacher(&inp, &nn)?;
+    let model = load_teacher(&inp, &env, &nn)?;
     std::fs::create_dir_all(&inp.dir).with_context(|| format!("cannot create {}", inp.dir.display()))?;
     let script = Script::new(&cfg.eval);
     let policy_steps = cfg.task.max_len(cfg.sim.dt) as usize;

@@ -3,14 +3,19 @@
 use anyhow::{Context, Result};
 use std::path::Path;
 
+/// The (width, height) of `n` views of width x height on a grid of `cols` columns, each enlarged
+/// `scale` times.
+pub fn tile_size(n: usize, cols: usize, width: usize, height: usize, scale: usize) -> (usize, usize) {
+    (cols * width * scale, n.div_ceil(cols) * height * scale)
+}
+
 /// Interleaved 8-bit RGB of views laid out on a grid of `cols` columns, each view (3, height,
 /// width) blown up to `scale` x `scale` pixels; unused cells stay black. `view(i)` gives view i's
 /// planes. Returns the pixels and the image's width and height.
 pub fn tile_rgb8<'a>(n: usize, cols: usize, width: usize, height: usize, scale: usize, view: impl Fn(usize) -> &'a [f32]) -> (Vec<u8>, usize, usize) {
     let plane = width * height;
-    let rows = n.div_ceil(cols);
     let (tw, th) = (width * scale, height * scale);
-    let (w, h) = (cols * tw, rows * th);
+    let (w, h) = tile_size(n, cols, width, height, scale);
     let mut rgb = vec![0u8; 3 * w * h];
     let mut line = vec![0u8; 3 * tw];
     for i in 0..n {

@@ -3,6 +3,16 @@
 
 use grasp_gpu::config::Config;
 use grasp_gpu::model::Model;
+use std::process::{Command, Output};
+
+/// The grasp-gpu binary of this build.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_grasp-gpu"))
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
 
 /// SplitMix64: small, seeded, reproducible.
 pub struct Rng(pub u64);
