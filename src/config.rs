@@ -273,6 +273,17 @@ pub struct BcConfig {
     /// DAgger fallback: an environment executes the student's action where it is within this
     /// (Euclidean) distance of the teacher's, else the teacher's.
     pub dagger_threshold: f32,
+    /// Steps collected from every environment per iteration, and the FIFO buffer's length in steps
+    /// (it holds buffer_steps x num_envs samples).
+    pub steps_per_env: usize,
+    pub buffer_steps: usize,
+    /// Each iteration: epochs passes over the filled buffer, each in mini_batches random mini-batches.
+    pub epochs: usize,
+    pub mini_batches: usize,
+    pub max_iterations: usize,
+    /// TensorBoard scalars every log_interval iterations, a checkpoint every save_interval.
+    pub log_interval: usize,
+    pub save_interval: usize,
 }
 
 impl Default for BcConfig {
@@ -288,6 +299,13 @@ impl Default for BcConfig {
             learning_rate: 1e-3,
             max_grad_norm: 1.0,
             dagger_threshold: 1.0,
+            steps_per_env: 24,
+            buffer_steps: 1000,
+            epochs: 5,
+            mini_batches: 10,
+            max_iterations: 300,
+            log_interval: 10,
+            save_interval: 50,
         }
     }
 }
@@ -519,6 +537,13 @@ impl Config {
         }
         if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0) {
             bail!("bc: dropout must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
+        }
+        if [b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches, b.max_iterations, b.log_interval, b.save_interval].contains(&0) {
+            bail!("bc: steps_per_env, buffer_steps, epochs, mini_batches, max_iterations, log_interval and save_interval must be at least 1");
+        }
+        let first = b.steps_per_env.min(b.buffer_steps) * b.num_envs;
+        if first < b.mini_batches {
+            bail!("bc: the buffer's first iteration holds {first} samples (min(steps_per_env, buffer_steps) x num_envs), fewer than bc.mini_batches ({}): a mini-batch would be empty", b.mini_batches);
         }
         let e = &self.eval;
         if e.num_envs == 0 || e.script_steps < 4 || e.script_steps % 4 != 0 || !(1..=64).contains(&e.camera_scale) {

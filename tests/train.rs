@@ -94,7 +94,7 @@ fn ppo_learns_the_fast_env_and_tensorboard_reads_its_events() {
     eprintln!("fast env: greedy reward {before:.3} -> {after:.3} in 40 iterations");
     assert!(after > 0.97 && after > before + 0.1, "PPO did not learn: {before} -> {after}");
     assert!(lines.iter().any(|l| l.contains("40/40")), "{lines:?}");
-    assert!(checkpoint::path(&dir, 40).exists(), "a checkpoint at the end");
+    assert!(checkpoint::path(&dir, checkpoint::TEACHER, 40).exists(), "a checkpoint at the end");
 
     // TensorBoard itself reads the event file back (where it is installed: .ci/run installs it)
     let script = format!(
@@ -124,7 +124,7 @@ fn checkpoints_round_trip_and_refuse_another_architecture() {
     a.lr = 0.00123;
     let dir = tmp("ckpt");
     std::fs::create_dir_all(&dir).unwrap();
-    let path = checkpoint::path(&dir, 7);
+    let path = checkpoint::path(&dir, checkpoint::TEACHER, 7);
     checkpoint::save(&path, &a, 7, 2, 2).unwrap();
     assert!(!path.with_extension("partial").exists());
 
@@ -134,7 +134,7 @@ fn checkpoints_round_trip_and_refuse_another_architecture() {
     let x = Tensor::<2>::ones([3, 2], &dev);
     let out = |p: &Ppo| p.model.valid().policy(x.clone()).0.into_data().try_to_vec::<f32>().unwrap();
     assert_eq!(out(&a), out(&b), "the loaded networks act as the saved ones");
-    assert_eq!(checkpoint::list(&dir).last().unwrap().0, 7);
+    assert_eq!(checkpoint::list(&dir, checkpoint::TEACHER).last().unwrap().0, 7);
 
     let other = PpoConfig { actor_hidden: vec![16], ..cfg() };
     let mut c = Ppo::new(&other, 2, 2, &dev, 1);

@@ -9,10 +9,13 @@ use crate::config::Config;
 use crate::render::image::{tile_rgb8, tile_size, write_rgb8_png};
 use crate::render::video::Video;
 use crate::render::{Renderer, Views};
+use crate::rl::bc::Student;
 use crate::rl::env::VecEnv;
-use crate::rl::nets::ActorCritic;
-use crate::rl::{checkpoint, import};
+use crate::rl::nets::Mlp;
+use crate::rl::{checkpoint, distill, import};
 use crate::task::grasp::GraspEnv;
+use crate::task::stereo::Cameras;
+use burn::tensor::{Device, Tensor};
 use crate::task::script::{Phase, Script, Snapshot, snapshot};
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -129,13 +132,13 @@ fn input(msg: String) -> anyhow::Error {
 fn inputs(base: &Config, args: &Args) -> Result<Inputs> {
     let exp = args.exp_name.clone().unwrap_or_else(|| base.ppo.experiment.clone());
     let dir = args.logs.join(format!("{exp}_{}", args.stage.name()));
-    if args.stage == Stage::Bc {
-        return Err(input("eval --stage bc: the vision student (train --stage bc) is not built yet; eval --stage rl evaluates the teacher".into()));
-    }
     let (ckpt, saved) = match &args.checkpoint {
         Some(f) => {
             if !f.is_file() {
                 return Err(input(format!("checkpoint {} not found", f.display())));
+            }
+            if args.stage == Stage::Bc && import::is_pytorch(f) {
+                return Err(input(format!("{}: a PyTorch checkpoint holds a teacher; --stage bc evaluates a student (checkpoint_<iter>.ckpt)", f.display())));
             }
             (f.clone(), f.parent().unwrap_or(Path::new(".")).join("config.toml"))
         }
@@ -147,8 +150,9 @@ fn inputs(base: &Config, args: &Args) -> Result<Inputs> {
             if !saved.is_file() {
                 return Err(input(format!("{} has no saved config.toml: evaluation runs the configuration training saved", dir.display())));
             }
-            let Some((_, newest)) = checkpoint::list(&dir).pop() else {
-                return Err(input(format!("no checkpoint (model_<iter>.ckpt) in {}", dir.display())));
+            let prefix = args.stage.checkpoints();
+            let Some((_, newest)) = checkpoint::list(&dir, prefix).pop() else {
+                return Err(input(format!("no checkpoint ({prefix}_<iter>.ckpt) in {}", dir.display())));
             };
             (newest, saved)
         }
@@ -186,17 +190,38 @@ fn writable(dir: &Path) -> bool {
     ok
 }
 
-/// The teacher of the checkpoint (ours or rsl_rl's) for `env`'s observations and actions, on `dev`.
-fn load_teacher(inp: &Inputs, env: &GraspEnv, dev: &burn::tensor::Device) -> Result<ActorCritic> {
-    let p = &inp.cfg.ppo;
-    let (obs, act) = (env.obs_groups()[0].1, env.num_actions());
-    let model = ActorCritic::new(obs, act, &p.actor_hidden, &p.critic_hidden, p.init_std, dev);
-    let model = if import::is_pytorch(&inp.checkpoint) {
-        import::load_rsl_rl(&inp.checkpoint, model)
-    } else {
-        checkpoint::load_networks(&inp.checkpoint, model, p, obs, act)
-    };
-    model.map_err(InputError::wrap)
+/// The evaluated policy: the teacher's actor on the privileged observations, or the student on
+/// what its cameras see.
+enum Policy {
+    Teacher(Mlp),
+    Student(Student, Cameras),
+}
+
+impl Policy {
+    fn load(inp: &Inputs, stage: Stage, env: &GraspEnv, dev: &Device) -> Result<Self> {
+        let cfg = &inp.cfg;
+        match stage {
+            Stage::Rl => Ok(Policy::Teacher(checkpoint::load_teacher(&inp.checkpoint, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), dev)?.actor)),
+            Stage::Bc => {
+                let cams = Cameras::new(env, cfg)?;
+                let b = distill::read(&inp.checkpoint, &cfg.bc, cams.image_shape())?;
+                let student = checkpoint::load_record(&inp.checkpoint, Student::new(&cfg.bc, dev), b.model)?;
+                Ok(Policy::Student(student, cams))
+            }
+        }
+    }
+
+    /// The deterministic action (the teacher's mean; the student in inference mode) for the state
+    /// `obs` describes.
+    fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> Tensor<2> {
+        match self {
+            Policy::Teacher(actor) => actor.forward(obs.to_device(dev)),
+            Policy::Student(student, cams) => {
+                let v = cams.vision(env);
+                student.forward(v.images.to_device(dev), v.hand.to_device(dev)).action
+            }
+        }
+    }
 }
 
 /// The three videos, and the views they are rendered from.
@@ -292,7 +317,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let mut env = GraspEnv::new(cfg, inp.n_env)?;
     let gpu = env.sim.gpu;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
-    let model = load_teacher(&inp, &env, &nn)?;
+    let policy = Policy::load(&inp, args.stage, &env, &nn).map_err(InputError::wrap)?;
     std::fs::create_dir_all(&inp.dir).with_context(|| format!("cannot create {}", inp.dir.display()))?;
     let script = Script::new(&cfg.eval);
     let policy_steps = cfg.task.max_len(cfg.sim.dt) as usize;
@@ -316,7 +341,6 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         }
     };
 
-    let policy = model.actor;
     let mut obs = env.reset(false)?.get("policy").context("no policy observations")?.clone();
     let start = snapshot(&env.sim, &env.state, &env.opt)?;
     bar.set_prefix(Phase::Policy.name());
@@ -324,8 +348,8 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         if let Some(r) = recorder.as_mut() {
             r.frame(&env, k)?;
         }
-        let mean = policy.forward(obs.to_device(&nn));
-        obs = env.step(mean.to_device(&gpu.device))?.obs.get("policy").context("no policy observations")?.clone();
+        let action = policy.act(&env, obs, &nn);
+        obs = env.step(action.to_device(&gpu.device))?.obs.get("policy").context("no policy observations")?.clone();
         bar.inc(1);
     }
     let mut ends: Vec<Vec<Snapshot>> = vec![snapshot(&env.sim, &env.state, &env.opt)?];

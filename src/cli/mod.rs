@@ -33,7 +33,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Write PNGs of the student's cameras and of the scene camera after a reset.
     Render(render::Args),
-    /// Train a policy: --stage rl, the PPO teacher on privileged state.
+    /// Train a policy: --stage rl, the PPO teacher on privileged state; --stage bc, the stereo-vision
+    /// student distilled from it.
     Train(train::Args),
     /// Evaluate a trained policy: its episode, then the scripted grasp-and-lift; success rate,
     /// eval.json and (--record) MP4 videos in the log folder.

@@ -1,32 +1,44 @@
-//! `grasp-gpu train --stage rl`: trains the PPO teacher on the grasp task. Logs, TensorBoard events,
-//! checkpoints and the resolved config go to logs/<experiment>_rl/.
+//! `grasp-gpu train --stage rl|bc`: trains the PPO teacher on the grasp task (rl), or distils a trained
+//! teacher into the stereo-vision student (bc). Logs, TensorBoard events, checkpoints and the resolved
+//! config go to logs/<experiment>_<stage>/.
 
 use super::InputError;
-use crate::config::Config;
+use crate::config::{Config, PpoConfig};
+use crate::rl::bc::Bc;
 use crate::rl::checkpoint;
+use crate::rl::distill::Distiller;
 use crate::rl::env::VecEnv;
 use crate::rl::ppo::Ppo;
 use crate::rl::runner::Runner;
 use crate::task::grasp::GraspEnv;
-use anyhow::{Context, Result, bail};
-use std::path::PathBuf;
-use std::sync::atomic::Ordering;
+use crate::task::stereo::StereoGrasp;
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// rl: the PPO teacher on privileged state; bc: the vision student (not built yet).
+    /// rl: the PPO teacher on privileged state; bc: the vision student, distilled from the teacher.
     #[arg(long, value_enum)]
     pub stage: Stage,
-    /// Parallel environments (default: ppo.num_envs of the config, 2048).
+    /// Parallel environments (default: ppo.num_envs of the config, 2048; bc: bc.num_envs, 10).
     #[arg(short = 'B', long)]
     pub num_envs: Option<usize>,
-    /// Training iterations (default: ppo.max_iterations, 300).
+    /// Training iterations (default: ppo.max_iterations or bc.max_iterations, 300).
     #[arg(long)]
     pub max_iterations: Option<usize>,
+    /// Checkpoint every N iterations (default: ppo.save_interval, 100; bc: bc.save_interval, 50).
+    #[arg(long)]
+    pub save_interval: Option<usize>,
+    /// bc: the teacher to distil, our model_<iter>.ckpt or an rsl_rl .pt (default: the newest
+    /// model_<iter>.ckpt in logs/<NAME>_rl); a config.toml beside it gives its network sizes.
+    #[arg(long)]
+    pub teacher: Option<PathBuf>,
     /// Seed of the environments' random streams and of the networks (default: task.seed, 1).
     #[arg(long)]
     pub seed: Option<u32>,
-    /// Experiment name: logs go to logs/<NAME>_rl (default: ppo.experiment, "grasp").
+    /// Experiment name: logs go to logs/<NAME>_<stage> (default: ppo.experiment, "grasp").
     #[arg(short = 'e', long)]
     pub exp_name: Option<String>,
     /// Continue from the newest checkpoint in the log folder.
@@ -54,6 +66,14 @@ impl Stage {
             Stage::Bc => "bc",
         }
     }
+
+    /// Its checkpoints' file prefix: model_<iter>.ckpt, checkpoint_<iter>.ckpt.
+    pub fn checkpoints(self) -> &'static str {
+        match self {
+            Stage::Rl => checkpoint::TEACHER,
+            Stage::Bc => checkpoint::STUDENT,
+        }
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
@@ -77,15 +97,18 @@ impl NnDevice {
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
-    if args.stage == Stage::Bc {
-        bail!("`train --stage bc` (the vision student) is not built yet; `train --stage rl` trains the teacher");
-    }
     let mut cfg = cfg.clone();
-    if let Some(n) = args.num_envs {
-        cfg.ppo.num_envs = n;
+    let (envs, iters, save) = match args.stage {
+        Stage::Rl => (&mut cfg.ppo.num_envs, &mut cfg.ppo.max_iterations, &mut cfg.ppo.save_interval),
+        Stage::Bc => (&mut cfg.bc.num_envs, &mut cfg.bc.max_iterations, &mut cfg.bc.save_interval),
+    };
+    for (arg, field) in [(args.num_envs, envs), (args.max_iterations, iters), (args.save_interval, save)] {
+        if let Some(v) = arg {
+            *field = v;
+        }
     }
-    if let Some(n) = args.max_iterations {
-        cfg.ppo.max_iterations = n;
+    if args.teacher.is_some() && args.stage == Stage::Rl {
+        return Err(InputError::wrap(anyhow::anyhow!("--teacher applies to --stage bc only")));
     }
     if let Some(s) = args.seed {
         cfg.task.seed = s;
@@ -95,13 +118,16 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     }
     cfg.check().map_err(InputError::wrap)?; // the overrides face the same checks as a file
     let dir = args.logs.join(format!("{}_{}", cfg.ppo.experiment, args.stage.name()));
-    let existing = checkpoint::list(&dir);
+    let existing = checkpoint::list(&dir, args.stage.checkpoints());
     if !existing.is_empty() && !args.resume {
         return Err(InputError::wrap(anyhow::anyhow!(
             "{} already holds checkpoints (newest {}): pass --resume to continue it, or -e NAME for a new run",
             dir.display(),
             existing.last().unwrap().1.display()
         )));
+    }
+    if args.stage == Stage::Bc {
+        return distill(cfg, args, dir);
     }
 
     let env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
@@ -128,13 +154,73 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },
         dir.display()
     );
-    let stop = runner.stop.clone();
+    on_ctrl_c(runner.stop.clone())?;
+    runner.learn(cfg.ppo.max_iterations, |line| println!("{line}"))
+}
+
+/// The first Ctrl-C sets `stop` (the loop saves and returns after its iteration), a second exits.
+fn on_ctrl_c(stop: Arc<AtomicBool>) -> Result<()> {
     ctrlc::set_handler(move || {
         if stop.swap(true, Ordering::SeqCst) {
             std::process::exit(130); // a second Ctrl-C: leave at once
         }
         eprintln!("\ninterrupt: finishing this iteration, then saving a checkpoint (Ctrl-C again to quit now)");
     })
-    .context("cannot install the Ctrl-C handler")?;
-    runner.learn(cfg.ppo.max_iterations, |line| println!("{line}"))
+    .context("cannot install the Ctrl-C handler")
+}
+
+/// The teacher to distil and the PPO configuration that sizes it: --teacher, or the newest
+/// model_<iter>.ckpt of logs/<exp>_rl; the config.toml beside it where there is one, else `cfg`'s.
+pub fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) -> Result<(PathBuf, PpoConfig)> {
+    let input = |m: String| InputError::wrap(anyhow::anyhow!(m));
+    let path = match teacher {
+        Some(f) if f.is_file() => f.to_path_buf(),
+        Some(f) => return Err(input(format!("teacher {} not found", f.display()))),
+        None => {
+            let rl = logs.join(format!("{}_rl", cfg.ppo.experiment));
+            match checkpoint::list(&rl, checkpoint::TEACHER).pop() {
+                Some((_, p)) => p,
+                None => return Err(input(format!("no teacher: no model_<iter>.ckpt in {}; train one first (grasp-gpu train --stage rl) or pass --teacher FILE", rl.display()))),
+            }
+        }
+    };
+    let beside = path.parent().unwrap_or(Path::new(".")).join("config.toml");
+    let ppo = if beside.is_file() { Config::load(&beside)?.ppo } else { cfg.ppo.clone() };
+    Ok((path, ppo))
+}
+
+fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
+    let (teacher_path, teacher_cfg) = find_teacher(&cfg, args.teacher.as_deref(), &args.logs)?;
+    let b = &cfg.bc;
+    let env = StereoGrasp::new(&cfg, b.num_envs).map_err(InputError::wrap)?;
+    let gpu = env.env.sim.gpu;
+    let (nn, on_cpu) = args.nn_device.pick(gpu);
+    nn.seed(cfg.task.seed as u64);
+    let (num_obs, num_actions) = (env.obs_groups()[0].1, env.num_actions());
+    let teacher = checkpoint::load_teacher(&teacher_path, &teacher_cfg, num_obs, num_actions, &nn).map_err(InputError::wrap)?.actor;
+    let bc = Bc::new(b, &nn);
+    let mut d = Distiller::new(env, bc, teacher, dir.clone(), gpu.device.clone(), cfg.task.seed as u64)?;
+    if args.resume {
+        match d.resume().map_err(InputError::wrap)? {
+            Some(p) => eprintln!("resuming from {} (iteration {}); the buffer starts empty", p.display(), d.iteration),
+            None => eprintln!("--resume: no checkpoint in {}, starting afresh", dir.display()),
+        }
+    }
+    std::fs::write(dir.join("config.toml"), cfg.to_toml()).with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
+    eprintln!(
+        "distilling {} into the student: {} envs x {} steps per iteration, iterations {}..{}, buffer {} samples ({:.0} MiB); environments on {} ({:?}), networks on {}; logs in {}",
+        teacher_path.display(),
+        b.num_envs,
+        b.steps_per_env,
+        d.iteration,
+        b.max_iterations,
+        b.buffer_steps * b.num_envs,
+        d.buffer_bytes() as f64 / (1 << 20) as f64,
+        gpu.adapter.name,
+        gpu.adapter.backend,
+        if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },
+        dir.display()
+    );
+    on_ctrl_c(d.stop.clone())?;
+    d.learn(b.max_iterations, |line| println!("{line}"))
 }

@@ -1,6 +1,7 @@
 //! Checkpoints: one file holds the networks, the optimizer state, the iteration, the learning rate and
 //! the architecture it was made for; written to a temporary file and renamed, so a crash never leaves
-//! a half-written checkpoint under the final name.
+//! a half-written checkpoint under the final name. The teacher's are model_<iter>.ckpt, the student's
+//! checkpoint_<iter>.ckpt (src/rl/distill.rs), in the same layout.
 //!
 //! Layout: b"GRASPCK1", then three length-prefixed (u64 little-endian) blocks: a JSON header, the
 //! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes).
@@ -38,10 +39,15 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
         actor_hidden: ppo.cfg.actor_hidden.clone(),
         critic_hidden: ppo.cfg.critic_hidden.clone(),
     };
-    let model = ppo.model.clone().into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"))?;
-    let optim = ppo.opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
+    write(path, &header, ppo.model.clone(), &ppo.opt)
+}
+
+/// Writes `header`, `model` and the optimizer `opt` atomically (temporary file, then rename).
+pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer) -> Result<()> {
+    let model = model.into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"))?;
+    let optim = opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
     let mut out = MAGIC.to_vec();
-    for block in [serde_json::to_vec(&header)?.as_slice(), &model[..], &optim[..]] {
+    for block in [serde_json::to_vec(header)?.as_slice(), &model[..], &optim[..]] {
         out.extend((block.len() as u64).to_le_bytes());
         out.extend(block);
     }
@@ -51,14 +57,15 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
     Ok(())
 }
 
-/// A checkpoint's blocks, its architecture checked against the configuration's.
-struct Blocks {
-    header: Header,
-    model: Vec<u8>,
-    optim: Vec<u8>,
+/// A checkpoint's blocks: its header `H`, then the networks' and the optimizer's bytes.
+pub struct Blocks<H> {
+    pub header: H,
+    pub model: Vec<u8>,
+    pub optim: Vec<u8>,
 }
 
-fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Result<Blocks> {
+/// Reads a checkpoint's blocks (any header type; the caller checks the architecture).
+pub fn read_blocks<H: serde::de::DeserializeOwned>(path: &Path) -> Result<Blocks<H>> {
     let file = path.display();
     let data = std::fs::read(path).with_context(|| format!("cannot read checkpoint {file}"))?;
     if data.len() < 8 || &data[..8] != MAGIC {
@@ -71,7 +78,16 @@ fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Res
         blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
         at += 8 + len;
     }
-    let header: Header = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header"))?;
+    let header: H = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
+    let optim = blocks.pop().unwrap();
+    let model = blocks.pop().unwrap();
+    Ok(Blocks { header, model, optim })
+}
+
+/// A teacher checkpoint's blocks, its architecture checked against the configuration's.
+fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Result<Blocks<Header>> {
+    let b: Blocks<Header> = read_blocks(path)?;
+    let (header, file) = (&b.header, path.display());
     let (actor, critic) = (&cfg.actor_hidden, &cfg.critic_hidden);
     if (header.num_obs, header.num_actions, &header.actor_hidden, &header.critic_hidden) != (num_obs, num_actions, actor, critic) {
         bail!(
@@ -79,15 +95,19 @@ fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Res
             header.num_obs, header.num_actions, header.actor_hidden, header.critic_hidden, num_obs, num_actions, actor, critic
         );
     }
-    let optim = blocks.pop().unwrap();
-    let model = blocks.pop().unwrap();
-    Ok(Blocks { header, model, optim })
+    Ok(b)
 }
 
-fn load_record(path: &Path, model: ActorCritic, bytes: Vec<u8>) -> Result<ActorCritic> {
+/// Loads a module record's bytes into `model`.
+pub fn load_record<M: Module>(path: &Path, model: M, bytes: Vec<u8>) -> Result<M> {
     let file = path.display();
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;
     model.try_load_record(record).map_err(|e| anyhow::anyhow!("{file}: networks do not fit: {e:?}"))
+}
+
+/// Loads an optimizer record's bytes into `opt`.
+pub fn load_optimizer(path: &Path, opt: burn::optim::ModuleOptimizer, bytes: Vec<u8>) -> Result<burn::optim::ModuleOptimizer> {
+    opt.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{}: bad optimizer record: {e:?}", path.display()))
 }
 
 /// Reads a checkpoint into `ppo` (whose config gives the expected architecture): networks, optimizer
@@ -96,25 +116,34 @@ pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> R
     let b = read(path, &ppo.cfg, num_obs, num_actions)?;
     ppo.model = load_record(path, ppo.model.clone(), b.model)?;
     let opt = std::mem::replace(&mut ppo.opt, super::ppo::adam().init());
-    ppo.opt = opt.from_bytes(Bytes::from_bytes_vec(b.optim)).map_err(|e| anyhow::anyhow!("{}: bad optimizer record: {e:?}", path.display()))?;
+    ppo.opt = load_optimizer(path, opt, b.optim)?;
     ppo.lr = b.header.learning_rate;
     Ok(b.header)
 }
 
-/// Reads only the networks of a checkpoint into `model` (made from `cfg`), for evaluation.
-pub fn load_networks(path: &Path, model: ActorCritic, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Result<ActorCritic> {
+/// A teacher for `num_obs` -> `num_actions` of the architecture `cfg` gives, on `dev`, from our
+/// checkpoint or an rsl_rl PyTorch checkpoint, for evaluation and distillation.
+pub fn load_teacher(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize, dev: &burn::tensor::Device) -> Result<ActorCritic> {
+    let model = ActorCritic::new(num_obs, num_actions, &cfg.actor_hidden, &cfg.critic_hidden, cfg.init_std, dev);
+    if super::import::is_pytorch(path) {
+        return super::import::load_rsl_rl(path, model);
+    }
     let b = read(path, cfg, num_obs, num_actions)?;
     load_record(path, model, b.model)
 }
 
-/// model_<iter>.ckpt files in `dir`, newest (highest iteration) last.
-pub fn list(dir: &Path) -> Vec<(usize, PathBuf)> {
+/// The teacher's (stage 1) checkpoint files are model_<iter>.ckpt, the student's checkpoint_<iter>.ckpt.
+pub const TEACHER: &str = "model";
+pub const STUDENT: &str = "checkpoint";
+
+/// <prefix>_<iter>.ckpt files in `dir`, newest (highest iteration) last.
+pub fn list(dir: &Path, prefix: &str) -> Vec<(usize, PathBuf)> {
     let mut v: Vec<(usize, PathBuf)> = std::fs::read_dir(dir)
         .into_iter()
         .flatten()
         .filter_map(|e| {
             let p = e.ok()?.path();
-            let it = p.file_name()?.to_str()?.strip_prefix("model_")?.strip_suffix(".ckpt")?.parse().ok()?;
+            let it = p.file_name()?.to_str()?.strip_prefix(prefix)?.strip_prefix('_')?.strip_suffix(".ckpt")?.parse().ok()?;
             Some((it, p))
         })
         .collect();
@@ -122,6 +151,6 @@ pub fn list(dir: &Path) -> Vec<(usize, PathBuf)> {
     v
 }
 
-pub fn path(dir: &Path, iteration: usize) -> PathBuf {
-    dir.join(format!("model_{iteration}.ckpt"))
+pub fn path(dir: &Path, prefix: &str, iteration: usize) -> PathBuf {
+    dir.join(format!("{prefix}_{iteration}.ckpt"))
 }

@@ -43,3 +43,21 @@ pub trait VecEnv {
     /// Applies actions (n_env, num_actions) for one control step.
     fn step(&mut self, actions: Tensor<2>) -> Result<Step>;
 }
+
+/// What the student sees of the current state (after the last step's resets). The tensors view the
+/// environment's buffers, like `Step`'s: they hold until the next `step`, `reset` or `vision`.
+pub struct Vision {
+    /// (n_env, 3 * cameras, H, W): the cameras' RGB in [0, 1], cameras in order.
+    pub images: Tensor<4>,
+    /// (n_env, 7): the hand's position and quaternion (w, x, y, z).
+    pub hand: Tensor<2>,
+    /// (n_env, 7): the box's pose; privileged, only the pose head's training target.
+    pub box_pose: Tensor<2>,
+}
+
+/// An environment whose state can also be seen through cameras (the student's input).
+pub trait VisionEnv: VecEnv {
+    /// (3 * cameras, H, W) of `Vision::images`.
+    fn image_shape(&self) -> [usize; 3];
+    fn vision(&mut self) -> Result<Vision>;
+}

@@ -4,6 +4,7 @@
 
 pub mod bc;
 pub mod checkpoint;
+pub mod distill;
 pub mod env;
 pub mod import;
 pub mod nets;

@@ -90,7 +90,7 @@ impl Ppo {
         let mut kl_sum = 0f32;
         let updates = (c.epochs * c.mini_batches) as f32;
         for _ in 0..c.epochs {
-            let perm = self.permutation(n);
+            let perm = permutation(&mut self.rng, n, &self.device);
             for b in 0..c.mini_batches {
                 let idx = perm.clone().slice([b * batch..(b + 1) * batch]);
                 let pick2 = |t: &Tensor<2>| t.clone().select(0, idx.clone());
@@ -131,18 +131,19 @@ impl Ppo {
         UpdateStats { value_loss: read(vl), surrogate_loss: read(sl), entropy: read(en), kl: kl_sum / updates }
     }
 
-    /// A random permutation of 0..n (Fisher-Yates on a seeded generator), as indices on the device.
-    fn permutation(&mut self, n: usize) -> Tensor<1, Int> {
-        let mut idx: Vec<i64> = (0..n as i64).collect();
-        for i in (1..n).rev() {
-            self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.rng;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            idx.swap(i, ((z ^ (z >> 31)) % (i as u64 + 1)) as usize);
-        }
-        Tensor::from_data(TensorData::new(idx, [n]), &self.device)
+}
+
+/// A random permutation of 0..n (Fisher-Yates on the splitmix64 stream `rng`), as indices on `device`.
+pub(crate) fn permutation(rng: &mut u64, n: usize, device: &Device) -> Tensor<1, Int> {
+    let mut idx: Vec<i64> = (0..n as i64).collect();
+    for i in (1..n).rev() {
+        *rng = rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        idx.swap(i, ((z ^ (z >> 31)) % (i as u64 + 1)) as usize);
     }
+    Tensor::from_data(TensorData::new(idx, [n]), device)
 }
 
 /// Generalised advantage estimation over a rollout (rsl_rl's): returns and advantages per step.

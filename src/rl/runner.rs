@@ -57,14 +57,14 @@ impl<E: VecEnv> Runner<E> {
 
     /// Loads the newest checkpoint in the log folder; returns its path.
     pub fn resume(&mut self) -> Result<Option<PathBuf>> {
-        let Some((_, path)) = checkpoint::list(&self.log_dir).pop() else { return Ok(None) };
+        let Some((_, path)) = checkpoint::list(&self.log_dir, checkpoint::TEACHER).pop() else { return Ok(None) };
         let h = checkpoint::load(&path, &mut self.ppo, self.num_obs, self.env.num_actions())?;
         self.iteration = h.iteration;
         Ok(Some(path))
     }
 
     pub fn save(&self) -> Result<PathBuf> {
-        let path = checkpoint::path(&self.log_dir, self.iteration);
+        let path = checkpoint::path(&self.log_dir, checkpoint::TEACHER, self.iteration);
         checkpoint::save(&path, &self.ppo, self.iteration, self.num_obs, self.env.num_actions())?;
         Ok(path)
     }

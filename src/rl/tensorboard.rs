@@ -91,6 +91,93 @@ fn bytes_field(out: &mut Vec<u8>, field: u32, b: &[u8]) {
     out.extend(b);
 }
 
+/// Every scalar of an event file written by `EventWriter` (or TensorBoard): (tag, step, value) in
+/// file order. Checks the framing and the checksums.
+pub fn read_scalars(path: &Path) -> Result<Vec<(String, i64, f32)>> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let bad = || anyhow::anyhow!("{}: not a valid event file", path.display());
+    let mut out = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        let head = bytes.get(at..at + 12).ok_or_else(bad)?;
+        let len = u64::from_le_bytes(head[..8].try_into().unwrap()) as usize;
+        let data = bytes.get(at + 12..(at + 12).saturating_add(len)).ok_or_else(bad)?;
+        let crc = bytes.get(at + 12 + len..at + 16 + len).ok_or_else(bad)?;
+        if u32::from_le_bytes(head[8..].try_into().unwrap()) != masked_crc(&head[..8]) || u32::from_le_bytes(crc.try_into().unwrap()) != masked_crc(data) {
+            return Err(bad());
+        }
+        let mut step = 0;
+        let mut values = Vec::new();
+        for (field, v) in fields(data).ok_or_else(bad)? {
+            match (field, v) {
+                (2, Field::Varint(s)) => step = s as i64,
+                (5, Field::Bytes(summary)) => {
+                    for (_, val) in fields(summary).ok_or_else(bad)? {
+                        let Field::Bytes(val) = val else { continue };
+                        let (mut tag, mut x) = (String::new(), None);
+                        for (f, v) in fields(val).ok_or_else(bad)? {
+                            match (f, v) {
+                                (1, Field::Bytes(t)) => tag = String::from_utf8_lossy(t).into_owned(),
+                                (2, Field::Fixed32(b)) => x = Some(f32::from_le_bytes(b)),
+                                _ => {}
+                            }
+                        }
+                        values.extend(x.map(|x| (tag, x)));
+                    }
+                }
+                _ => {}
+            }
+        }
+        out.extend(values.into_iter().map(|(tag, x)| (tag, step, x)));
+        at += 16 + len;
+    }
+    Ok(out)
+}
+
+enum Field<'a> {
+    Varint(u64),
+    Bytes(&'a [u8]),
+    Fixed32([u8; 4]),
+    Fixed64,
+}
+
+/// The (field number, value) pairs of one protobuf message; None if it is malformed.
+fn fields(mut b: &[u8]) -> Option<Vec<(u32, Field<'_>)>> {
+    fn varint(b: &mut &[u8]) -> Option<u64> {
+        let mut v = 0u64;
+        for shift in (0..64).step_by(7) {
+            let (&byte, rest) = b.split_first()?;
+            *b = rest;
+            v |= ((byte & 0x7f) as u64) << shift;
+            if byte < 0x80 {
+                return Some(v);
+            }
+        }
+        None
+    }
+    fn take<'a>(b: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
+        let (head, rest) = (b.get(..n)?, b.get(n..)?);
+        *b = rest;
+        Some(head)
+    }
+    let mut out = Vec::new();
+    while !b.is_empty() {
+        let k = varint(&mut b)?;
+        let v = match k & 7 {
+            0 => Field::Varint(varint(&mut b)?),
+            1 => take(&mut b, 8).map(|_| Field::Fixed64)?,
+            2 => {
+                let n = varint(&mut b)? as usize;
+                Field::Bytes(take(&mut b, n)?)
+            }
+            5 => Field::Fixed32(take(&mut b, 4)?.try_into().ok()?),
+            _ => return None,
+        };
+        out.push(((k >> 3) as u32, v));
+    }
+    Some(out)
+}
+
 /// CRC-32C (Castagnoli), bitwise: the records are small and few.
 pub fn crc32c(data: &[u8]) -> u32 {
     let mut crc = !0u32;
@@ -140,5 +227,22 @@ mod tests {
         let p = &payloads[1];
         assert!(p.windows(17).any(|w| w == b"Train/mean_reward"));
         assert!(p.windows(4).any(|w| w == 0.5f32.to_le_bytes()));
+    }
+
+    #[test]
+    fn the_reader_gives_back_what_the_writer_wrote_and_rejects_a_corrupt_file() {
+        let dir = std::env::temp_dir().join(format!("grasp-gpu-tb-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = EventWriter::create(&dir).unwrap();
+        w.scalar("Loss/action", 10, 0.25).unwrap();
+        w.scalar("Buffer/size", 300, 2400.0).unwrap();
+        w.flush().unwrap();
+        let got = read_scalars(w.path()).unwrap();
+        assert_eq!(got, vec![("Loss/action".to_string(), 10, 0.25), ("Buffer/size".to_string(), 300, 2400.0)]);
+        let mut bytes = std::fs::read(w.path()).unwrap();
+        let last = bytes.len() - 6;
+        bytes[last] ^= 1;
+        std::fs::write(w.path(), &bytes).unwrap();
+        assert!(read_scalars(w.path()).is_err(), "a flipped bit fails the checksum");
     }
 }

@@ -3,3 +3,4 @@
 pub mod gpu;
 pub mod grasp;
 pub mod script;
+pub mod stereo;

@@ -1,0 +1,276 @@
+//! Stage 2's loop (SPEC): the teacher acts on privileged observations, the student on what the
+//! cameras see; each environment executes the student's action where it is near the teacher's (DAgger),
+//! every step goes into the FIFO buffer, then the student learns from random mini-batches of it. Logs,
+//! TensorBoard scalars and checkpoint_<iter>.ckpt files go to the log folder, as in stage 1.
+//!
+//! The buffer is not saved: `--resume` continues the student and its optimizer from a checkpoint and
+//! refills the buffer from there.
+
+use super::bc::{Batch, Bc, Buffer, dagger};
+use super::checkpoint::{self, Blocks, STUDENT};
+use super::env::VisionEnv;
+use super::nets::Mlp;
+use super::ppo::permutation;
+use super::tensorboard::EventWriter;
+use crate::config::BcConfig;
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// The JSON header of a student checkpoint: what it was trained for, checked on load.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stage: String,
+    pub iteration: usize,
+    /// (3 * cameras, H, W) of the images it sees.
+    pub image: [usize; 3],
+    pub conv_channels: Vec<usize>,
+    pub pool: usize,
+    pub fusion: usize,
+    pub action_hidden: Vec<usize>,
+    pub pose_hidden: Vec<usize>,
+}
+
+impl Header {
+    fn new(cfg: &BcConfig, image: [usize; 3], iteration: usize) -> Self {
+        Self {
+            stage: "bc".into(),
+            iteration,
+            image,
+            conv_channels: cfg.conv_channels.clone(),
+            pool: cfg.pool,
+            fusion: cfg.fusion,
+            action_hidden: cfg.action_hidden.clone(),
+            pose_hidden: cfg.pose_hidden.clone(),
+        }
+    }
+}
+
+/// Reads a student checkpoint made for `cfg` and `image`, architecture checked.
+pub fn read(path: &Path, cfg: &BcConfig, image: [usize; 3]) -> Result<Blocks<Header>> {
+    let b: Blocks<Header> = checkpoint::read_blocks(path)?;
+    let want = Header::new(cfg, image, b.header.iteration);
+    if b.header != want {
+        bail!(
+            "{} holds a student for images {:?}, conv {:?}, pool {}, fusion {}, action head {:?}, pose head {:?}; this configuration asks for images {:?}, conv {:?}, pool {}, fusion {}, action head {:?}, pose head {:?}",
+            path.display(),
+            b.header.image, b.header.conv_channels, b.header.pool, b.header.fusion, b.header.action_hidden, b.header.pose_hidden,
+            want.image, want.conv_channels, want.pool, want.fusion, want.action_hidden, want.pose_hidden
+        );
+    }
+    Ok(b)
+}
+
+/// A copy on `device` that the environment's next step cannot overwrite (see runner.rs).
+fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
+    t.to_device(device).mul_scalar(1.0)
+}
+
+/// Sums over the iterations since the last TensorBoard entry.
+#[derive(Default)]
+struct Window {
+    steps: f32,
+    student_steps: f32,
+    episodes: f32,
+    episode_return: f32,
+    episode_length: f32,
+}
+
+pub struct Distiller<E: VisionEnv> {
+    pub env: E,
+    pub bc: Bc,
+    /// The teacher's actor (its mean action), on the networks' device.
+    teacher: Mlp,
+    buffer: Buffer,
+    image: [usize; 3],
+    pub log_dir: PathBuf,
+    pub iteration: usize,
+    writer: EventWriter,
+    env_device: Device,
+    rng: u64,
+    window: Window,
+    total_time: f64,
+    /// Seconds per sample of the updates so far (for the ETA: the update grows with the buffer).
+    update_per_sample: f64,
+    collect_time: f64,
+    /// Set by Ctrl-C: the loop saves a checkpoint and returns after the current iteration.
+    pub stop: Arc<AtomicBool>,
+}
+
+impl<E: VisionEnv> Distiller<E> {
+    pub fn new(env: E, bc: Bc, teacher: Mlp, log_dir: PathBuf, env_device: Device, seed: u64) -> Result<Self> {
+        let image = env.image_shape();
+        let cfg = &bc.cfg;
+        let buffer = Buffer::new(cfg.buffer_steps * env.num_envs(), image, &bc.device);
+        std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
+        let writer = EventWriter::create(&log_dir)?;
+        Ok(Self {
+            env,
+            bc,
+            teacher,
+            buffer,
+            image,
+            log_dir,
+            iteration: 0,
+            writer,
+            env_device,
+            rng: seed ^ 0xD1B5_4A32_D192_ED03,
+            window: Window::default(),
+            total_time: 0.0,
+            update_per_sample: 0.0,
+            collect_time: 0.0,
+            stop: Arc::new(AtomicBool::new(false)),
+        })
+    }
+
+    /// Bytes the experience buffer holds.
+    pub fn buffer_bytes(&self) -> usize {
+        self.buffer.bytes()
+    }
+
+    /// Loads the newest checkpoint in the log folder (student, optimizer, iteration); returns its path.
+    pub fn resume(&mut self) -> Result<Option<PathBuf>> {
+        let Some((_, path)) = checkpoint::list(&self.log_dir, STUDENT).pop() else { return Ok(None) };
+        let b = read(&path, &self.bc.cfg, self.image)?;
+        self.bc.model = checkpoint::load_record(&path, self.bc.model.clone(), b.model)?;
+        let opt = std::mem::replace(&mut self.bc.opt, super::ppo::adam().init());
+        self.bc.opt = checkpoint::load_optimizer(&path, opt, b.optim)?;
+        self.iteration = b.header.iteration;
+        self.rng ^= (self.iteration as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        Ok(Some(path))
+    }
+
+    pub fn save(&self) -> Result<PathBuf> {
+        let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
+        checkpoint::write(&path, &Header::new(&self.bc.cfg, self.image, self.iteration), self.bc.model.clone(), &self.bc.opt)?;
+        Ok(path)
+    }
+
+    /// Trains until `until` iterations are done (or Ctrl-C); `log` receives one summary per iteration.
+    pub fn learn(&mut self, until: usize, mut log: impl FnMut(&str)) -> Result<()> {
+        let nn = self.bc.device.clone();
+        let obs = self.env.reset(true)?;
+        let mut obs = keep(obs.get("policy").context("no policy observations")?.clone(), &nn);
+        let start = self.iteration;
+        let cfg = self.bc.cfg.clone();
+        while self.iteration < until {
+            let t0 = Instant::now();
+            let student = self.bc.model.valid();
+            let zero = || Tensor::<1>::zeros([1], &nn);
+            let (mut used, mut episodes, mut ret, mut len) = (zero(), zero(), zero(), zero());
+            for _ in 0..cfg.steps_per_env {
+                let v = self.env.vision()?;
+                let (images, hand, box_pose) = (keep(v.images, &nn), keep(v.hand, &nn), keep(v.box_pose, &nn));
+                let teacher = self.teacher.forward(obs.clone());
+                let (act, student_ran) = dagger(student.forward(images.clone(), hand.clone()).action, teacher.clone(), cfg.dagger_threshold);
+                self.buffer.push(Batch { images, hand, box_pose, teacher });
+                let step = self.env.step(act.to_device(&self.env_device))?;
+                used = used + student_ran.sum();
+                let done = keep(step.done, &nn);
+                episodes = episodes + done.sum();
+                ret = ret + keep(step.episode_return, &nn).sum();
+                len = len + keep(step.episode_length, &nn).sum();
+                obs = keep(step.obs.get("policy").context("no policy observations")?.clone(), &nn);
+            }
+            let read = |t: Tensor<1>| t.into_scalar::<f32>();
+            let steps = cfg.steps_per_env * self.env.num_envs();
+            let student_fraction = read(used) / steps as f32;
+            let w = &mut self.window;
+            w.steps += steps as f32;
+            w.student_steps += student_fraction * steps as f32;
+            w.episodes += read(episodes);
+            w.episode_return += read(ret);
+            w.episode_length += read(len);
+            let collection = t0.elapsed().as_secs_f64();
+
+            let t1 = Instant::now();
+            let filled = self.buffer.len();
+            let batch = filled / cfg.mini_batches;
+            let (mut action_loss, mut pose_loss) = (0.0, 0.0);
+            for _ in 0..cfg.epochs {
+                let perm = permutation(&mut self.rng, filled, &nn);
+                for b in 0..cfg.mini_batches {
+                    let mb = self.buffer.batch(perm.clone().slice([b * batch..(b + 1) * batch]));
+                    let s = self.bc.update(mb.images, mb.hand, mb.box_pose, mb.teacher);
+                    action_loss += s.action_loss;
+                    pose_loss += s.pose_loss;
+                }
+            }
+            let updates = (cfg.epochs * cfg.mini_batches) as f32;
+            let (action_loss, pose_loss) = (action_loss / updates, pose_loss / updates);
+            let update = t1.elapsed().as_secs_f64();
+            self.iteration += 1;
+            self.total_time += collection + update;
+            self.collect_time += collection;
+            let done = (self.iteration - start) as f64;
+            let passes = (cfg.epochs * cfg.mini_batches * batch) as f64;
+            self.update_per_sample += (update / passes - self.update_per_sample) / done;
+            let eta = self.eta(start, until);
+
+            if self.iteration % cfg.log_interval == 0 || self.iteration == start + 1 || self.iteration == until {
+                let it = self.iteration as i64;
+                let w = std::mem::take(&mut self.window);
+                let t = &mut self.writer;
+                t.scalar("Loss/action", it, action_loss)?;
+                t.scalar("Loss/pose", it, pose_loss)?;
+                t.scalar("Loss/total", it, action_loss + pose_loss)?;
+                t.scalar("Loss/learning_rate", it, cfg.learning_rate as f32)?;
+                t.scalar("Buffer/size", it, filled as f32)?;
+                t.scalar("Perf/collection_time", it, collection as f32)?;
+                t.scalar("Perf/update_time", it, update as f32)?;
+                t.scalar("Perf/total_fps", it, (steps as f64 / (collection + update)) as f32)?;
+                t.scalar("Train/student_action_fraction", it, w.student_steps / w.steps)?;
+                if w.episodes > 0.0 {
+                    t.scalar("Train/mean_reward", it, w.episode_return / w.episodes)?;
+                    t.scalar("Train/mean_episode_length", it, w.episode_length / w.episodes)?;
+                }
+                t.flush()?;
+            }
+            let bar_w = 20;
+            let filled_bar = self.iteration * bar_w / until.max(1);
+            log(&format!(
+                "[{}{}] {}/{} | collect {:.2}s update {:.2}s ({} x {}) | action {:.4} pose {:.4} | student {:.0}% | buffer {} | elapsed {:.0}s ETA {:.0}s",
+                "#".repeat(filled_bar),
+                ".".repeat(bar_w - filled_bar),
+                self.iteration,
+                until,
+                collection,
+                update,
+                cfg.epochs * cfg.mini_batches,
+                batch,
+                action_loss,
+                pose_loss,
+                100.0 * student_fraction,
+                filled,
+                self.total_time,
+                eta
+            ));
+            let stopping = self.stop.load(Ordering::SeqCst);
+            if self.iteration % cfg.save_interval == 0 || self.iteration == until || stopping {
+                let p = self.save()?;
+                log(&format!("saved {}", p.display()));
+            }
+            if stopping {
+                log("interrupted: checkpoint saved, stopping");
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// Seconds left: collection at its mean so far, updates at their time per sample over the
+    /// samples still to come (the mini-batches grow until the buffer, empty at `start`, is full).
+    fn eta(&self, start: usize, until: usize) -> f64 {
+        let c = &self.bc.cfg;
+        let per_iter = c.steps_per_env * self.env.num_envs();
+        let collect = self.collect_time / (self.iteration - start).max(1) as f64;
+        let cap = c.buffer_steps * self.env.num_envs();
+        let samples: usize = (self.iteration + 1..=until).map(|k| c.epochs * ((k - start) * per_iter).min(cap)).sum();
+        collect * (until - self.iteration) as f64 + samples as f64 * self.update_per_sample
+    }
+}

@@ -1,0 +1,119 @@
+//! Stage 2 as a user runs it: `train --stage bc` distils a (tiny) teacher into a (tiny) student,
+//! writes its logs and checkpoints, resumes, and `eval --stage bc` evaluates the student; bad input
+//! exits with code 2 and writes nothing.
+
+mod common;
+
+use common::{bin, stderr};
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("grasp-gpu-bc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// A small teacher and student: 2 environments, 4 steps per iteration into a 6-step buffer, a
+/// 4-channel CNN and narrow heads (the images stay the cameras' 64 x 64).
+const SMALL: &str = "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n\n[bc]\nnum_envs = 2\nsteps_per_env = 4\nbuffer_steps = 6\nepochs = 2\nmini_batches = 2\nconv_channels = [4, 4]\nfusion = 16\naction_hidden = [16]\npose_hidden = [8]\nlog_interval = 2\n";
+
+/// Writes the small config into `logs`.toml and trains its teacher for one iteration.
+fn teacher(logs: &Path) -> PathBuf {
+    let cfg = logs.with_extension("toml");
+    std::fs::write(&cfg, SMALL).unwrap();
+    let o = bin().args(["train", "--stage", "rl", "--max-iterations", "1", "--config"]).arg(&cfg).arg("--logs").arg(logs).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    cfg
+}
+
+fn train_bc(cfg: &Path, logs: &Path, extra: &[&str]) -> Output {
+    bin().args(["train", "--stage", "bc", "--config"]).arg(cfg).arg("--logs").arg(logs).args(extra).output().unwrap()
+}
+
+fn ckpts(dir: &Path) -> Vec<usize> {
+    grasp_gpu::rl::checkpoint::list(dir, grasp_gpu::rl::checkpoint::STUDENT).into_iter().map(|(i, _)| i).collect()
+}
+
+/// The scalar tags of every TensorBoard event file in `dir`, with their steps.
+fn scalars(dir: &Path) -> Vec<(String, i64)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        if e.file_name().to_string_lossy().starts_with("events.out.tfevents") {
+            out.extend(grasp_gpu::rl::tensorboard::read_scalars(&e.path()).unwrap().into_iter().map(|(tag, step, _)| (tag, step)));
+        }
+    }
+    out
+}
+
+#[test]
+fn train_bc_distils_checkpoints_resumes_and_evaluates() {
+    let logs = tmp("logs");
+    let cfg = teacher(&logs);
+    let o = train_bc(&cfg, &logs, &["--max-iterations", "3", "--save-interval", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let dir = logs.join("grasp_bc");
+    assert!(stderr(&o).contains("grasp_rl/model_1.ckpt"), "the newest teacher of logs/grasp_rl: {}", stderr(&o));
+    assert_eq!(out.lines().filter(|l| l.contains("/3 |")).count(), 3, "one summary line per iteration: {out}");
+    // 8 samples after iteration 1 (4 steps x 2 envs); the 12-sample buffer is full from iteration 2 on
+    assert!(out.contains("buffer 8 ") && out.contains("buffer 12 "), "{out}");
+    assert_eq!(ckpts(&dir), vec![2, 3], "every 2 iterations and at the end");
+    assert!(dir.join("config.toml").is_file());
+    let tags = scalars(&dir);
+    for tag in ["Loss/action", "Loss/pose", "Loss/total", "Loss/learning_rate", "Buffer/size", "Perf/collection_time", "Perf/update_time", "Perf/total_fps", "Train/student_action_fraction"] {
+        let steps: Vec<i64> = tags.iter().filter(|(t, _)| t == tag).map(|(_, s)| *s).collect();
+        assert_eq!(steps, vec![1, 2, 3], "{tag}: the first iteration, every log_interval (2), the last");
+    }
+
+    // an existing run needs --resume; with it, the run goes on from the newest checkpoint
+    let o = train_bc(&cfg, &logs, &["--max-iterations", "4"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let o = train_bc(&cfg, &logs, &["--max-iterations", "4", "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("checkpoint_3.ckpt (iteration 3)"), "{}", stderr(&o));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().filter(|l| l.contains("/4 |")).count(), 1);
+    assert_eq!(ckpts(&dir), vec![2, 3, 4]);
+
+    // the student evaluates through its cameras
+    let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--logs"]).arg(&logs).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(doc["stage"], "bc");
+    assert!(doc["checkpoint"].as_str().unwrap().ends_with("checkpoint_4.ckpt"));
+    assert_eq!(doc["envs"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn train_bc_rejects_bad_input_with_exit_2_and_writes_nothing() {
+    let logs = tmp("logs-bad");
+    let check = |o: Output, what: &str, says: &str| {
+        assert_eq!(o.status.code(), Some(2), "{what}: {}", stderr(&o));
+        let err = stderr(&o);
+        let ours: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
+        assert!(ours.len() == 1 && ours[0].contains(says), "{what}: one line saying {says:?}: {err}");
+        assert!(!logs.join("grasp_bc").exists(), "{what}: no log folder written");
+    };
+    let cfg = logs.with_extension("toml");
+    std::fs::create_dir_all(&logs).unwrap();
+    std::fs::write(&cfg, SMALL).unwrap();
+    check(train_bc(&cfg, &logs, &[]), "no teacher", "no teacher");
+    check(train_bc(&cfg, &logs, &["--teacher", "/nonexistent/model_1.ckpt"]), "missing teacher file", "not found");
+    teacher(&logs);
+    // a teacher of another architecture: an rsl_rl actor [32, 32, 16], alone, where the config says [16]
+    let alone = logs.join("alone");
+    std::fs::create_dir_all(&alone).unwrap();
+    std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/rsl_rl/model_v2.pt"), alone.join("model_v2.pt")).unwrap();
+    check(train_bc(&cfg, &logs, &["--teacher", alone.join("model_v2.pt").to_str().unwrap()]), "teacher of another architecture", "model_v2.pt");
+    let bad = |extra: &str| {
+        let p = logs.with_extension("bad.toml");
+        std::fs::write(&p, SMALL.replace("[bc]\n", &format!("[bc]\n{extra}\n")).replace("mini_batches = 2\n", "")).unwrap();
+        p
+    };
+    check(train_bc(&bad("mini_batches = 0"), &logs, &[]), "0 mini-batches", "at least 1");
+    check(train_bc(&bad("mini_batches = 20"), &logs, &[]), "a buffer smaller than a mini-batch", "fewer than bc.mini_batches");
+    check(train_bc(&cfg, &logs, &["--save-interval", "0"]), "--save-interval 0", "at least 1");
+    check(bin().args(["eval", "--stage", "bc", "--logs"]).arg(&logs).output().unwrap(), "eval without a student", "no log folder");
+}
