@@ -90,8 +90,8 @@ impl Student {
 }
 
 /// The FIFO experience buffer: the newest `capacity` samples (one per environment and step) on the
-/// networks' device; the oldest go first. Images are kept in f16: half the bytes of f32 and exact
-/// for 8-bit camera colours to 1/2048.
+/// networks' device; the oldest go first. Images are kept in f16 (f32 on a device without f16): half
+/// the bytes of f32 and exact for 8-bit camera colours to 1/2048.
 ///
 /// | tensor   | shape                  | dtype |
 /// |----------|------------------------|-------|
@@ -105,6 +105,8 @@ pub struct Buffer {
     len: usize,
     /// Where the next sample goes (the ring's head).
     next: usize,
+    /// The images' dtype.
+    dtype: DType,
     images: Tensor<2>,
     hand: Tensor<2>,
     box_pose: Tensor<2>,
@@ -124,7 +126,8 @@ impl Buffer {
     /// Room for `capacity` samples of images (channels, height, width).
     pub fn new(capacity: usize, image: [usize; 3], dev: &Device) -> Self {
         let z = |w: usize| Tensor::<2>::zeros([capacity, w], dev);
-        Self { image, capacity, len: 0, next: 0, images: z(image.iter().product()).cast(DType::F16), hand: z(7), box_pose: z(7), teacher: z(6) }
+        let dtype = if dev.supports_dtype(DType::F16) { DType::F16 } else { DType::F32 };
+        Self { image, capacity, len: 0, next: 0, dtype, images: z(image.iter().product()).cast(dtype), hand: z(7), box_pose: z(7), teacher: z(6) }
     }
 
     /// Samples held (at most the capacity).
@@ -138,7 +141,7 @@ impl Buffer {
 
     /// Bytes the buffer's tensors hold.
     pub fn bytes(&self) -> usize {
-        self.capacity * (2 * self.image.iter().product::<usize>() + 4 * (7 + 7 + 6))
+        self.capacity * (self.dtype.size() * self.image.iter().product::<usize>() + 4 * (7 + 7 + 6))
     }
 
     /// Appends one step of every environment (n rows each, n <= capacity), over the oldest samples
@@ -146,7 +149,7 @@ impl Buffer {
     pub fn push(&mut self, b: Batch) {
         let n = b.hand.dims()[0];
         assert!(n <= self.capacity, "a step of {n} samples does not fit a buffer of {}", self.capacity);
-        let flat = b.images.reshape([n, self.image.iter().product::<usize>()]).cast(DType::F16);
+        let flat = b.images.reshape([n, self.image.iter().product::<usize>()]).cast(self.dtype);
         // the ring's head, split where it wraps
         let first = n.min(self.capacity - self.next);
         for (rows, at) in [(0..first, self.next), (first..n, 0)] {
@@ -156,7 +159,10 @@ impl Buffer {
             let dst = at..at + rows.len();
             let put = |buf: &mut Tensor<2>, src: &Tensor<2>| {
                 let w = src.dims()[1];
-                *buf = buf.clone().slice_assign([dst.clone(), 0..w], src.clone().slice([rows.clone(), 0..w]));
+                // moved out, not cloned: a tensor held twice is copied whole (491 MB of images) by
+                // slice_assign instead of written in place
+                let held = std::mem::replace(buf, Tensor::empty([0, w], &src.device()));
+                *buf = held.slice_assign([dst.clone(), 0..w], src.clone().slice([rows.clone(), 0..w]));
             };
             put(&mut self.images, &flat);
             put(&mut self.hand, &b.hand);
