@@ -61,9 +61,12 @@ def main():
     b = a.batch
     images, hand, box, teacher = torch.rand(b, 6, 64, 64), torch.rand(b, 7) * 2 - 1, torch.rand(b, 7) * 2 - 1, torch.rand(b, 6) * 2 - 1
 
-    def update():
+    def losses():
         action, left, right = model(images, hand)
-        loss = ((action - teacher) ** 2).mean() + pose_loss(left, box) + pose_loss(right, box)
+        return ((action - teacher) ** 2).mean() + pose_loss(left, box) + pose_loss(right, box)
+
+    def update():
+        loss = losses()
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -76,10 +79,15 @@ def main():
         update()
         times.append(time.perf_counter() - t0)
     ms = 1e3 * sum(times) / len(times)
+    # the forward pass and the losses alone (training mode, graph recorded), as bench bc's forward_ms
+    t0 = time.perf_counter()
+    for _ in range(a.steps):
+        losses().item()
+    fwd = 1e3 * (time.perf_counter() - t0) / a.steps
     if a.json:
-        print(json.dumps({"bench": "bc_torch", "update_ms": ms, "batch": b, "threads": a.threads, "torch": torch.__version__}))
+        print(json.dumps({"bench": "bc_torch", "update_ms": ms, "forward_ms": fwd, "batch": b, "threads": a.threads, "torch": torch.__version__}))
     else:
-        print(f"torch {torch.__version__} on {a.threads} threads: {ms:.0f} ms per {b}-sample student update (mean of {a.steps})")
+        print(f"torch {torch.__version__} on {a.threads} threads: {ms:.0f} ms per {b}-sample student update (mean of {a.steps}; forward and losses {fwd:.0f} ms)")
 
 
 if __name__ == "__main__":

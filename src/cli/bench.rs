@@ -184,6 +184,14 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     }
     sync()?;
     let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
+    // the forward pass and the losses alone (training mode, graph recorded): the rest of an update
+    // is the backward pass, the clip and Adam
+    let t0 = Instant::now();
+    for _ in 0..updates {
+        let (a, p) = student.losses(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
+        (a + p).into_scalar::<f32>();
+    }
+    let forward_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
 
     // Collection: the teacher (an untrained actor of the config's shape: the cost is the same) and
     // the student act, DAgger picks, the environments step, the views are rendered for the next one.
@@ -215,11 +223,14 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     if args.json {
         println!(
             "{}",
-            json!({"bench": "bc", "envs": n, "steps": args.steps, "seconds": seconds, "update_ms": update_ms, "updates": updates, "collect_steps_per_s": collect,
+            json!({"bench": "bc", "envs": n, "steps": args.steps, "seconds": seconds, "update_ms": update_ms, "forward_ms": forward_ms, "updates": updates, "collect_steps_per_s": collect,
                    "device": device, "batch": b, "adapter": gpu.adapter.name, "backend": format!("{:?}", gpu.adapter.backend)})
         );
     } else {
-        println!("student update on {device}: {update_ms:.0} ms per {b}-sample mini-batch (mean of {updates}); collection at {n} envs with rendering: {collect:.1} steps/s");
+        println!(
+            "student update on {device}: {update_ms:.0} ms per {b}-sample mini-batch (mean of {updates}; forward and losses {forward_ms:.0} ms, backward, clip and Adam {:.0} ms); collection at {n} envs with rendering: {collect:.1} steps/s",
+            update_ms - forward_ms
+        );
     }
     Ok(())
 }

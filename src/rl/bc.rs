@@ -224,16 +224,21 @@ impl Bc {
     /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + the pose
     /// loss of each view, the gradients clipped to `max_grad_norm` before the step.
     pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> BcStats {
-        let ad = |t: Tensor<2>| t.autodiff();
-        let out = self.model.forward(images.autodiff(), ad(hand));
-        let action_loss = (out.action - ad(teacher)).square().mean();
-        let [left, right] = out.pose;
-        let pose = pose_loss(left, ad(box_pose.clone())) + pose_loss(right, ad(box_pose));
+        let (action_loss, pose) = self.losses(images, hand, box_pose, teacher);
         let loss = action_loss.clone() + pose.clone();
         let grads = clip_grad_norm(&self.model, GradientsParams::from_grads(loss.backward(), &self.model), self.cfg.max_grad_norm);
         self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
         let read = |t: Tensor<1>| t.detach().without_autodiff().into_scalar::<f32>();
         BcStats { action_loss: read(action_loss), pose_loss: read(pose) }
+    }
+
+    /// The action and the pose loss of a mini-batch (on `device`), with their autodiff graph.
+    pub fn losses(&self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> (Tensor<1>, Tensor<1>) {
+        let ad = |t: Tensor<2>| t.autodiff();
+        let out = self.model.forward(images.autodiff(), ad(hand));
+        let action_loss = (out.action - ad(teacher)).square().mean();
+        let [left, right] = out.pose;
+        (action_loss, pose_loss(left, ad(box_pose.clone())) + pose_loss(right, ad(box_pose)))
     }
 }
 
