@@ -134,6 +134,7 @@ fn bench_json_has_the_contract_fields() {
     assert_eq!((v["frames"].as_u64(), v["width"].as_u64(), v["height"].as_u64(), v["cameras"].as_u64()), (Some(128), Some(64), Some(64), Some(2)));
     let v = bench_json("bc", "collect_steps_per_s", &["--batch", "8"]);
     assert!(v["update_ms"].as_f64().unwrap() > 0.0 && v["batch"].as_u64() == Some(8) && v["device"].as_str().is_some(), "{v}");
+    assert!(v["forward_ms"].as_f64().unwrap() > 0.0, "{v}");
 }
 
 #[test]
