@@ -174,13 +174,13 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let (hand, box_pose, teacher) = (r([b, 7]), r([b, 7]), r([b, 6]));
     let sync = || nn.sync().map_err(|e| anyhow::anyhow!("{e:?}"));
     for _ in 0..args.warmup.min(1) {
-        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
+        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?;
     }
     sync()?;
     let updates = args.steps.min(10);
     let t0 = Instant::now();
     for _ in 0..updates {
-        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
+        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?;
     }
     sync()?;
     let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
@@ -189,7 +189,7 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let t0 = Instant::now();
     for _ in 0..updates {
         let (a, p) = student.losses(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
-        (a + p).into_scalar::<f32>();
+        (a + p).try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed: {e:?}"))?;
     }
     let forward_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
 

@@ -223,13 +223,14 @@ impl Bc {
 
     /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + the pose
     /// loss of each view, the gradients clipped to `max_grad_norm` before the step.
-    pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> BcStats {
+    pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> anyhow::Result<BcStats> {
         let (action_loss, pose) = self.losses(images, hand, box_pose, teacher);
         let loss = action_loss.clone() + pose.clone();
         let grads = clip_grad_norm(&self.model, GradientsParams::from_grads(loss.backward(), &self.model), self.cfg.max_grad_norm);
         self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
-        let read = |t: Tensor<1>| t.detach().without_autodiff().into_scalar::<f32>();
-        BcStats { action_loss: read(action_loss), pose_loss: read(pose) }
+        // a device that fails (lavapipe runs out of buffer room on large mini-batches) is an error, not a panic
+        let read = |t: Tensor<1>| t.detach().without_autodiff().try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed during the student's update: {e:?}"));
+        Ok(BcStats { action_loss: read(action_loss)?, pose_loss: read(pose)? })
     }
 
     /// The action and the pose loss of a mini-batch (on `device`), with their autodiff graph.
@@ -330,7 +331,7 @@ mod tests {
         let losses: Vec<f32> = (0..60)
             .map(|_| {
                 let b = buf.batch(all.clone());
-                bc.update(b.images, b.hand, b.box_pose, b.teacher).action_loss
+                bc.update(b.images, b.hand, b.box_pose, b.teacher).unwrap().action_loss
             })
             .collect();
         println!("action loss over 60 updates: {losses:.3?}");

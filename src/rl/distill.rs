@@ -196,7 +196,7 @@ impl<E: VisionEnv> Distiller<E> {
                 let perm = permutation(&mut self.rng, filled, &nn);
                 for b in 0..cfg.mini_batches {
                     let mb = self.buffer.batch(perm.clone().slice([b * batch..(b + 1) * batch]));
-                    let s = self.bc.update(mb.images, mb.hand, mb.box_pose, mb.teacher);
+                    let s = self.bc.update(mb.images, mb.hand, mb.box_pose, mb.teacher)?;
                     action_loss += s.action_loss;
                     pose_loss += s.pose_loss;
                 }
