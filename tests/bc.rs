@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{bin, stderr};
+use common::{bin, rejected, stderr};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
@@ -90,10 +90,7 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
 fn train_bc_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let logs = tmp("logs-bad");
     let check = |o: Output, what: &str, says: &str| {
-        assert_eq!(o.status.code(), Some(2), "{what}: {}", stderr(&o));
-        let err = stderr(&o);
-        let ours: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
-        assert!(ours.len() == 1 && ours[0].contains(says), "{what}: one line saying {says:?}: {err}");
+        rejected(&o, what, says);
         assert!(!logs.join("grasp_bc").exists(), "{what}: no log folder written");
     };
     let cfg = logs.with_extension("toml");

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{Rng, bin, down, stderr};
+use common::{Rng, bin, down, rejected, stderr};
 use grasp_gpu::config::Config;
 use grasp_gpu::rl::import::load_rsl_rl;
 use grasp_gpu::rl::nets::ActorCritic;
@@ -136,12 +136,7 @@ fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
 #[test]
 fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let logs = tmp("logs-bad");
-    let check = |o: Output, what: &str, says: &str| {
-        assert_eq!(o.status.code(), Some(2), "{what}: {}", stderr(&o));
-        let err = stderr(&o);
-        let ours: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
-        assert!(ours.len() == 1 && ours[0].contains(says), "{what}: one line saying {says:?}: {err}");
-    };
+    let check = |o: Output, what: &str, says: &str| rejected(&o, what, says);
     check(eval(&logs, &[]), "no log folder", "no log folder");
     check(bin().args(["eval", "--stage", "xyz"]).output().unwrap(), "unknown stage", "xyz");
     let dir = trained(&logs);

@@ -11,6 +11,7 @@ use super::checkpoint::{self, Blocks, STUDENT};
 use super::env::VisionEnv;
 use super::nets::Mlp;
 use super::ppo::permutation;
+use super::runner::{keep, save_or_stop};
 use super::tensorboard::EventWriter;
 use crate::config::BcConfig;
 use anyhow::{Context, Result, bail};
@@ -19,7 +20,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 /// The JSON header of a student checkpoint: what it was trained for, checked on load.
@@ -64,11 +65,6 @@ pub fn read(path: &Path, cfg: &BcConfig, image: [usize; 3]) -> Result<Blocks<Hea
         );
     }
     Ok(b)
-}
-
-/// A copy on `device` that the environment's next step cannot overwrite (see runner.rs).
-fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
-    t.to_device(device).mul_scalar(1.0)
 }
 
 /// Sums over the iterations since the last TensorBoard entry.
@@ -250,13 +246,7 @@ impl<E: VisionEnv> Distiller<E> {
                 self.total_time,
                 eta
             ));
-            let stopping = self.stop.load(Ordering::SeqCst);
-            if self.iteration % cfg.save_interval == 0 || self.iteration == until || stopping {
-                let p = self.save()?;
-                log(&format!("saved {}", p.display()));
-            }
-            if stopping {
-                log("interrupted: checkpoint saved, stopping");
+            if save_or_stop(self.iteration, until, cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }
         }

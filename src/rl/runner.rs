@@ -43,8 +43,22 @@ struct Episodes {
 /// buffer is kept on purpose: without it the default teacher run rounds differently from the first
 /// iterations on (to_device's host buffer versus flex's own) and, the recipe being chaotic, went
 /// from 0.85 to a collapse (0.43 at iteration 80, 0.15 at 114). See the issue 7 note.
-fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
+pub(crate) fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
     t.to_device(device).mul_scalar(1.0)
+}
+
+/// The end of a training iteration: a checkpoint every `interval` iterations, at `until` and after
+/// Ctrl-C (`stop`); true when the loop must stop.
+pub(crate) fn save_or_stop(iteration: usize, until: usize, interval: usize, stop: &AtomicBool, save: impl FnOnce() -> Result<PathBuf>, log: &mut impl FnMut(&str)) -> Result<bool> {
+    let stopping = stop.load(Ordering::SeqCst);
+    if iteration % interval == 0 || iteration == until || stopping {
+        let p = save()?;
+        log(&format!("saved {}", p.display()));
+    }
+    if stopping {
+        log("interrupted: checkpoint saved, stopping");
+    }
+    Ok(stopping)
 }
 
 impl<E: VecEnv> Runner<E> {
@@ -114,13 +128,7 @@ impl<E: VecEnv> Runner<E> {
             self.total_time += collection + learning;
             let line = self.log_iteration(&stats, ep, steps, collection, learning, start, until)?;
             log(&line);
-            let stopping = self.stop.load(Ordering::SeqCst);
-            if self.iteration % self.ppo.cfg.save_interval == 0 || self.iteration == until || stopping {
-                let p = self.save()?;
-                log(&format!("saved {}", p.display()));
-            }
-            if stopping {
-                log("interrupted: checkpoint saved, stopping");
+            if save_or_stop(self.iteration, until, self.ppo.cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }
         }

@@ -14,6 +14,14 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// Bad input: exit code 2 and exactly one error line, which says `says`.
+pub fn rejected(o: &Output, what: &str, says: &str) {
+    assert_eq!(o.status.code(), Some(2), "{what}: {}", stderr(o));
+    let err = stderr(o);
+    let ours: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
+    assert!(ours.len() == 1 && ours[0].contains(says), "{what}: one line saying {says:?}: {err}");
+}
+
 /// SplitMix64: small, seeded, reproducible.
 pub struct Rng(pub u64);
 
