@@ -16,7 +16,7 @@
 
 use crate::config::Config;
 use crate::cpu;
-use crate::rl::env::VecEnv;
+use crate::rl::env::{VecEnv, VisionEnv};
 use crate::sim::Sim;
 use crate::task::grasp::GraspEnv;
 use burn::tensor::{Distribution, Tensor};
@@ -162,11 +162,10 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     if args.batch == 0 {
         bail!("--batch must be at least 1");
     }
-    let (mut env, renderer) = super::render::reset_scene(cfg, n)?;
-    let gpu = env.sim.gpu;
+    let mut env = crate::task::stereo::StereoGrasp::new(cfg, n)?;
+    let gpu = env.env.sim.gpu;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
-    let views = renderer.student(n)?;
-    let [_, ch, h, w] = views.shape;
+    let [ch, h, w] = env.image_shape();
     let mut student = Bc::new(&cfg.bc, &nn);
     let b = args.batch;
     let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &nn);
@@ -193,18 +192,16 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     }
     let forward_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
 
-    // Collection: the teacher (an untrained actor of the config's shape: the cost is the same) and
-    // the student act, DAgger picks, the environments step, the views are rendered for the next one.
+    // Collection, as train --stage bc steps: the views rendered and the hand pose read (VisionEnv),
+    // the teacher (an untrained actor of the config's shape: the cost is the same) and the student
+    // act, DAgger picks, the environments step.
     let p = &cfg.ppo;
     let actor = ActorCritic::new(env.obs_groups()[0].1, env.num_actions(), &p.actor_hidden, &p.critic_hidden, p.init_std, &nn).actor;
     let net = student.model.valid();
     let mut obs = env.reset(false)?.get("policy").expect("policy observations").clone();
     let mut step = || -> Result<()> {
-        env.sim.kinematics(&env.state);
-        renderer.render(&env.state, &views);
-        let img = renderer.images(&views).remove(0).to_device(&nn);
-        let hand = Tensor::<2>::zeros([n, 7], &nn);
-        let (act, _) = dagger(net.forward(img, hand).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
+        let v = env.vision()?;
+        let (act, _) = dagger(net.forward(v.images.to_device(&nn), v.hand.to_device(&nn)).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
         obs = env.step(act.to_device(&gpu.device))?.obs.get("policy").expect("policy observations").clone();
         Ok(())
     };
