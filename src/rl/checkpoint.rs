@@ -105,9 +105,11 @@ pub fn load_record<M: Module>(path: &Path, model: M, bytes: Vec<u8>) -> Result<M
     model.try_load_record(record).map_err(|e| anyhow::anyhow!("{file}: networks do not fit: {e:?}"))
 }
 
-/// Loads an optimizer record's bytes into `opt`.
-pub fn load_optimizer(path: &Path, opt: burn::optim::ModuleOptimizer, bytes: Vec<u8>) -> Result<burn::optim::ModuleOptimizer> {
-    opt.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{}: bad optimizer record: {e:?}", path.display()))
+/// Loads an optimizer record's bytes into `opt` (left as a fresh Adam if they do not load).
+pub fn load_optimizer(path: &Path, opt: &mut burn::optim::ModuleOptimizer, bytes: Vec<u8>) -> Result<()> {
+    let held = std::mem::replace(opt, super::ppo::adam().init());
+    *opt = held.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{}: bad optimizer record: {e:?}", path.display()))?;
+    Ok(())
 }
 
 /// Reads a checkpoint into `ppo` (whose config gives the expected architecture): networks, optimizer
@@ -115,8 +117,7 @@ pub fn load_optimizer(path: &Path, opt: burn::optim::ModuleOptimizer, bytes: Vec
 pub fn load(path: &Path, ppo: &mut Ppo, num_obs: usize, num_actions: usize) -> Result<Header> {
     let b = read(path, &ppo.cfg, num_obs, num_actions)?;
     ppo.model = load_record(path, ppo.model.clone(), b.model)?;
-    let opt = std::mem::replace(&mut ppo.opt, super::ppo::adam().init());
-    ppo.opt = load_optimizer(path, opt, b.optim)?;
+    load_optimizer(path, &mut ppo.opt, b.optim)?;
     ppo.lr = b.header.learning_rate;
     Ok(b.header)
 }

@@ -83,7 +83,6 @@ pub struct Distiller<E: VisionEnv> {
     /// The teacher's actor (its mean action), on the networks' device.
     teacher: Mlp,
     buffer: Buffer,
-    image: [usize; 3],
     pub log_dir: PathBuf,
     pub iteration: usize,
     writer: EventWriter,
@@ -100,9 +99,7 @@ pub struct Distiller<E: VisionEnv> {
 
 impl<E: VisionEnv> Distiller<E> {
     pub fn new(env: E, bc: Bc, teacher: Mlp, log_dir: PathBuf, env_device: Device, seed: u64) -> Result<Self> {
-        let image = env.image_shape();
-        let cfg = &bc.cfg;
-        let buffer = Buffer::new(cfg.buffer_steps * env.num_envs(), image, &bc.device);
+        let buffer = Buffer::new(bc.cfg.buffer_steps * env.num_envs(), env.image_shape(), &bc.device);
         std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
         let writer = EventWriter::create(&log_dir)?;
         Ok(Self {
@@ -110,7 +107,6 @@ impl<E: VisionEnv> Distiller<E> {
             bc,
             teacher,
             buffer,
-            image,
             log_dir,
             iteration: 0,
             writer,
@@ -132,10 +128,9 @@ impl<E: VisionEnv> Distiller<E> {
     /// Loads the newest checkpoint in the log folder (student, optimizer, iteration); returns its path.
     pub fn resume(&mut self) -> Result<Option<PathBuf>> {
         let Some((_, path)) = checkpoint::list(&self.log_dir, STUDENT).pop() else { return Ok(None) };
-        let b = read(&path, &self.bc.cfg, self.image)?;
+        let b = read(&path, &self.bc.cfg, self.env.image_shape())?;
         self.bc.model = checkpoint::load_record(&path, self.bc.model.clone(), b.model)?;
-        let opt = std::mem::replace(&mut self.bc.opt, super::ppo::adam().init());
-        self.bc.opt = checkpoint::load_optimizer(&path, opt, b.optim)?;
+        checkpoint::load_optimizer(&path, &mut self.bc.opt, b.optim)?;
         self.iteration = b.header.iteration;
         self.rng ^= (self.iteration as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         Ok(Some(path))
@@ -143,7 +138,7 @@ impl<E: VisionEnv> Distiller<E> {
 
     pub fn save(&self) -> Result<PathBuf> {
         let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
-        checkpoint::write(&path, &Header::new(&self.bc.cfg, self.image, self.iteration), self.bc.model.clone(), &self.bc.opt)?;
+        checkpoint::write(&path, &Header::new(&self.bc.cfg, self.env.image_shape(), self.iteration), self.bc.model.clone(), &self.bc.opt)?;
         Ok(path)
     }
 
@@ -175,10 +170,10 @@ impl<E: VisionEnv> Distiller<E> {
             }
             let read = |t: Tensor<1>| t.into_scalar::<f32>();
             let steps = cfg.steps_per_env * self.env.num_envs();
-            let student_fraction = read(used) / steps as f32;
+            let student_steps = read(used);
             let w = &mut self.window;
             w.steps += steps as f32;
-            w.student_steps += student_fraction * steps as f32;
+            w.student_steps += student_steps;
             w.episodes += read(episodes);
             w.episode_return += read(ret);
             w.episode_length += read(len);
@@ -241,7 +236,7 @@ impl<E: VisionEnv> Distiller<E> {
                 batch,
                 action_loss,
                 pose_loss,
-                100.0 * student_fraction,
+                100.0 * student_steps / steps as f32,
                 filled,
                 self.total_time,
                 eta
