@@ -1,5 +1,6 @@
-//! One typed configuration, TOML in and out. Defaults are the reference recipe (shared/SPEC.md), so an
-//! empty file, or no file, gives the reference run.
+//! One typed configuration, TOML in and out. Defaults are the reference recipe (docs/recipe.md), so an
+//! empty file, or no file, gives the reference run. The default file and the robot are compiled in: the
+//! binary runs from any folder without the checkout.
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
@@ -23,8 +24,12 @@ impl std::fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
-/// The default configuration file, relative to the crate root.
-pub const DEFAULT_CONFIG: &str = "configs/grasp.toml";
+/// The default configuration, documented key by key (configs/grasp.toml; equal to `Config::default()`).
+pub const DEFAULT_TOML: &str = include_str!("../configs/grasp.toml");
+
+/// The Franka Panda of the reference recipe (assets/franka_panda.urdf): primitives only, so the text
+/// is all there is to embed.
+pub const BUILT_IN_URDF: &str = include_str!("../assets/franka_panda.urdf");
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
@@ -59,7 +64,7 @@ fn up_z() -> [f32; 3] {
     [0.0, 0.0, 1.0]
 }
 
-/// The rasterizer (SPEC "Observations", "Eval"): the student's cameras, the scene camera for videos,
+/// The rasterizer (docs/recipe.md): the student's cameras, the scene camera for videos,
 /// and how the scene is lit and coloured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -130,7 +135,7 @@ impl CameraConfig {
     }
 }
 
-/// Stage 1, the PPO teacher (the rsl_rl recipe of SPEC).
+/// Stage 1, the PPO teacher (the rsl_rl recipe, docs/recipe.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PpoConfig {
@@ -186,7 +191,7 @@ impl Default for PpoConfig {
     }
 }
 
-/// The grasp task: reset distribution, episode, reward (SPEC "Reset", "Reward").
+/// The grasp task: reset distribution, episode, reward (docs/recipe.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TaskConfig {
@@ -207,7 +212,7 @@ pub struct TaskConfig {
     pub reward_scale: f32,
     /// The box's full extents (m), along its own x, y, z.
     pub box_size: [f32; 3],
-    /// kg/m^3 (600: the reference's default for simple objects, 0.0864 kg for SPEC's box).
+    /// kg/m^3 (600: the reference's default for simple objects, 0.0864 kg for the recipe's box).
     pub box_density: f32,
     /// Coulomb friction against the ground.
     pub box_friction: f32,
@@ -249,7 +254,7 @@ impl TaskConfig {
     }
 }
 
-/// Stage 2, the vision student distilled from the teacher (SPEC "Stage 2"): its network and update.
+/// Stage 2, the vision student distilled from the teacher (docs/recipe.md, "Stage 2"): its network and update.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BcConfig {
@@ -310,7 +315,7 @@ impl Default for BcConfig {
     }
 }
 
-/// Evaluation (SPEC "Evaluation"): after the policy's episode, the scripted grasp-and-lift in four
+/// Evaluation (docs/recipe.md, "Evaluation"): after the policy's episode, the scripted grasp-and-lift in four
 /// equal phases (close, lift, carry, home), the success rule, and the videos.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -393,7 +398,7 @@ pub struct SimConfig {
     /// Coulomb friction of the ground and of the robot's geoms (a contact takes the larger of its
     /// two geoms', as MuJoCo does).
     pub friction: f32,
-    /// Contacts on (SPEC); off leaves only the joint limits (as MuJoCo's `contact` flag disabled).
+    /// Contacts on (the recipe); off leaves only the joint limits (as MuJoCo's `contact` flag disabled).
     pub contacts: bool,
 }
 
@@ -439,8 +444,10 @@ impl Default for ControlConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RobotConfig {
-    /// URDF of the arm; relative paths resolve against the working directory, then the crate root.
-    pub urdf: PathBuf,
+    /// URDF of the arm; none: the built-in Franka Panda. A relative path in a config file is relative to
+    /// that file's folder.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub urdf: Option<PathBuf>,
     /// Rotor inertia added to every joint's diagonal of the mass matrix (kg m^2 or kg).
     pub armature: f32,
     /// Viscous joint damping on every joint (N m s/rad or N s/m).
@@ -454,7 +461,7 @@ pub struct RobotConfig {
 impl Default for RobotConfig {
     fn default() -> Self {
         Self {
-            urdf: PathBuf::from("assets/franka_panda.urdf"),
+            urdf: None,
             armature: 0.1,
             damping: 1.0,
             hand: "hand".into(),
@@ -466,13 +473,23 @@ impl Default for RobotConfig {
 
 impl Config {
     /// Reads a TOML file; unknown keys are errors (a typo must not silently fall back to a default).
+    /// `robot.urdf` comes back absolute, so a copy of the config (a log folder's) names the same file.
     pub fn load(path: &Path) -> Result<Self> {
         let load = || {
-            let path = resolve(path)?;
-            let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read config {}", path.display()))?;
-            Self::from_toml(&text).with_context(|| format!("invalid config {}", path.display()))
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config {}", path.display()))?;
+            let mut cfg = Self::from_toml(&text).with_context(|| format!("invalid config {}", path.display()))?;
+            if let Some(urdf) = &mut cfg.robot.urdf {
+                let beside = path.parent().unwrap_or(Path::new("")).join(&*urdf);
+                *urdf = std::path::absolute(&beside).with_context(|| format!("robot.urdf {}", beside.display()))?;
+            }
+            Ok(cfg)
         };
         load().map_err(InputError::wrap)
+    }
+
+    /// The file named by `--config`, else the built-in default.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Self> {
+        path.map_or_else(|| Ok(Self::default()), Self::load)
     }
 
     pub fn from_toml(text: &str) -> Result<Self> {
@@ -568,22 +585,21 @@ impl Config {
         Ok(())
     }
 
+    /// TOML as a person would write it: arrays on one line, and each f32 value as its shortest
+    /// decimal (0.1, not the 0.10000000149011612 of its widening to f64), which reads back the same.
     pub fn to_toml(&self) -> String {
-        toml::to_string_pretty(self).expect("a Config always serialises")
+        fn shorten(v: &mut toml::Value) {
+            match v {
+                toml::Value::Float(x) if (*x as f32) as f64 == *x => *x = (*x as f32).to_string().parse().expect("a float's own text"),
+                toml::Value::Array(a) => a.iter_mut().for_each(shorten),
+                toml::Value::Table(t) => t.iter_mut().for_each(|(_, v)| shorten(v)),
+                _ => {}
+            }
+        }
+        let mut value = toml::Value::try_from(self).expect("a Config always serialises");
+        shorten(&mut value);
+        toml::to_string(&value).expect("a TOML value always serialises")
     }
-}
-
-/// A relative path as the user means it: against the working directory first, then against the crate
-/// root (so `grasp-gpu` finds its assets and configs when run from anywhere inside a checkout).
-pub fn resolve(path: &Path) -> Result<PathBuf> {
-    if path.is_absolute() || path.exists() {
-        return Ok(path.to_path_buf());
-    }
-    let in_crate = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-    if in_crate.exists() {
-        return Ok(in_crate);
-    }
-    bail!("file not found: {} (looked in the working directory and in {})", path.display(), env!("CARGO_MANIFEST_DIR"))
 }
 
 #[cfg(test)]
@@ -592,14 +608,30 @@ mod tests {
 
     #[test]
     fn default_file_equals_built_in_defaults() {
-        assert_eq!(Config::load(Path::new(DEFAULT_CONFIG)).unwrap(), Config::default());
+        assert_eq!(Config::from_toml(DEFAULT_TOML).unwrap(), Config::default());
+    }
+
+    #[test]
+    fn urdf_is_relative_to_the_config_file() {
+        let dir = std::env::temp_dir().join(format!("grasp-gpu-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("c.toml"), "[robot]\nurdf = \"arms/my.urdf\"\n").unwrap();
+        let cfg = Config::load(&dir.join("c.toml")).unwrap();
+        assert_eq!(cfg.robot.urdf, Some(std::path::absolute(dir.join("arms/my.urdf")).unwrap()));
+        std::fs::write(dir.join("d.toml"), "[robot]\nurdf = \"/abs/my.urdf\"\n").unwrap();
+        assert_eq!(Config::load(&dir.join("d.toml")).unwrap().robot.urdf, Some(PathBuf::from("/abs/my.urdf")));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn round_trips_through_toml() {
         let mut c = Config::default();
         c.robot.damping = 2.5;
-        assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+        c.sim.friction = 0.7;
+        c.bc.learning_rate = 1.0 / 3.0;
+        let text = c.to_toml();
+        assert_eq!(Config::from_toml(&text).unwrap(), c);
+        assert!(text.contains("friction = 0.7\n") && text.contains("dt = 0.01\n"), "{text}");
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Contacts (shaders/collide.wgsl, shaders/solve.wgsl): narrow phase and solver against their CPU
 //! twins, a free box settling on the ground without gaining energy, MuJoCo's resting pose, and the
-//! scripted grasp of SPEC's box from the true box pose.
+//! scripted grasp of the recipe's box from the true box pose.
 
 mod common;
 
@@ -297,7 +297,7 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     let n = 1000;
     let t = &cfg.task;
     let mut rng = Rng(77);
-    // SPEC's reset distribution: the box 5 mm into the ground (z = 0.025), which the ground pushes out.
+    // The recipe's reset distribution: the box 5 mm into the ground (z = 0.025), which the ground pushes out.
     let spots: Vec<([f32; 3], f32)> = (0..n)
         .map(|_| {
             let (x, y) = (rng.uniform(t.box_x[0], t.box_x[1]), rng.uniform(t.box_y[0], t.box_y[1]));

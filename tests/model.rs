@@ -31,18 +31,18 @@ fn load_text(name: &str, urdf: &str) -> String {
     let path = std::env::temp_dir().join(format!("grasp-gpu-model-{}-{name}.urdf", std::process::id()));
     std::fs::write(&path, urdf).unwrap();
     let mut cfg = Config::default();
-    cfg.robot.urdf = path;
+    cfg.robot.urdf = Some(path);
     format!("{:#}", Model::load(&cfg).unwrap_err())
 }
 
 fn shipped() -> String {
-    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/franka_panda.urdf")).unwrap()
+    grasp_gpu::config::BUILT_IN_URDF.to_string()
 }
 
 #[test]
 fn missing_file_names_the_path() {
     let mut cfg = Config::default();
-    cfg.robot.urdf = "/nonexistent/robot.urdf".into();
+    cfg.robot.urdf = Some("/nonexistent/robot.urdf".into());
     let e = format!("{:#}", Model::load(&cfg).unwrap_err());
     assert!(e.contains("/nonexistent/robot.urdf"), "{e}");
 }

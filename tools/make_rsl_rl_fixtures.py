@@ -6,7 +6,7 @@ Both layouts that rsl_rl writes, with one set of weights (seeded):
   model_v2.pt  rsl_rl 2.x: {"model_state_dict": {actor.0.weight ... actor.6.bias, critic.*, std}, "iter", ...}
   model_v5.pt  newer:      {"actor_state_dict": {mlp.0.weight ... mlp.6.bias, distribution.std_param},
                             "critic_state_dict": {mlp.*}, "iter", ...}
-The actor is SPEC's shape (14 -> hidden -> 6, ReLU) with small hidden layers so the files stay small;
+The actor is the recipe's shape (14 -> hidden -> 6, ReLU) with small hidden layers so the files stay small;
 config.toml beside them tells grasp-gpu that size. outputs.json holds the actor's mean for a few fixed
 observations: the Rust test checks that our actor, loaded from either file, gives the same numbers.
 """

@@ -24,7 +24,10 @@ control ranges = joint ranges, the implicitfast integrator at dt / substeps, con
       dt / substeps with implicitfast: dropped flat from 0.1 m, dropped tilted, and tossed. Every
       0.1 s: centre, quaternion, kinetic and potential energy.
 
-The model is ../shared/reference/panda_nomesh.xml (never copied into the repository).
+The Panda is MuJoCo Menagerie's (Apache 2.0, never copied into this repository): clone
+https://github.com/google-deepmind/mujoco_menagerie and pass --model
+mujoco_menagerie/franka_emika_panda/panda.xml (or set GRASP_GPU_PANDA_XML). Its meshes are stripped
+on loading (every body's inertia is explicit in the file), so only the XML is read.
 """
 import argparse
 import json
@@ -37,7 +40,7 @@ import tomllib
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-MODEL = os.path.join(HERE, "..", "..", "shared", "reference", "panda_nomesh.xml")
+MODEL = os.environ.get("GRASP_GPU_PANDA_XML", "")  # set by --model
 DATA = os.path.join(HERE, "..", "tests", "data")
 LINKS = ("hand", "left_finger", "right_finger")
 
@@ -47,10 +50,22 @@ with open(CONFIG, "rb") as _f:
     DEFAULT_QPOS = tomllib.load(_f)["control"]["default_qpos"]
 
 
+def panda_xml():
+    """The Panda's MJCF without meshes: mesh assets and mesh geoms (visual and collision shells) dropped,
+    the primitive fingertip pads kept; masses and inertias are the bodies' <inertial> elements."""
+    if not MODEL or not os.path.isfile(MODEL):
+        sys.exit("mujoco_ref.py: the Panda model %r not found: pass --model .../franka_emika_panda/panda.xml "
+                 "(MuJoCo Menagerie) or set GRASP_GPU_PANDA_XML" % MODEL)
+    xml = open(MODEL).read()
+    xml = re.sub(r"<mesh\b[^>]*/>", "", xml)
+    xml = re.sub(r"<geom\b[^>]*\bmesh=\"[^\"]*\"[^>]*/>", "", xml)
+    return re.sub(r'<option integrator="implicitfast"\s*/>', '<option integrator="implicitfast"/>', xml)
+
+
 def load():
     import mujoco
 
-    model = mujoco.MjModel.from_xml_path(MODEL)
+    model = mujoco.MjModel.from_xml_string(panda_xml(), {})
     assert model.nq == 9 and model.nv == 9, (model.nq, model.nv)
     return mujoco, model, mujoco.MjData(model)
 
@@ -62,18 +77,18 @@ def load_pd():
     with open(CONFIG, "rb") as f:
         cfg = tomllib.load(f)
     sim, ctl = cfg["sim"], cfg["control"]
-    xml = open(MODEL).read()
+    xml = panda_xml()
     for tag in ("tendon", "equality", "actuator", "keyframe"):
         xml = re.sub(r"<%s>.*?</%s>" % (tag, tag), "", xml, flags=re.S)
     joints = ["joint%d" % i for i in range(1, 8)] + ["finger_joint1", "finger_joint2"]
-    base = mujoco.MjModel.from_xml_path(MODEL)
+    base = mujoco.MjModel.from_xml_string(xml, {})
     acts = "".join(
         '<general joint="%s" biastype="affine" gainprm="%r" biasprm="0 %r %r" forcerange="%r %r" ctrlrange="%r %r"/>'
         % (j, kp, -kp, -kv, -fl, fl, float(lo), float(hi))
         for j, kp, kv, fl, (lo, hi) in zip(joints, ctl["kp"], ctl["kv"], ctl["force_limit"], base.jnt_range))
     xml = xml.replace("</mujoco>", "<actuator>%s</actuator></mujoco>" % acts)
     h = sim["dt"] / sim["substeps"]
-    xml = xml.replace('<option integrator="implicitfast" />',
+    xml = xml.replace('<option integrator="implicitfast"/>',
                       '<option integrator="implicitfast" timestep="%r" gravity="%r %r %r"><flag contact="disable"/></option>'
                       % ((h,) + tuple(sim["gravity"])))
     model = mujoco.MjModel.from_xml_string(xml, {})
@@ -142,7 +157,7 @@ def cmd_goldens(a):
     for q in sample(model, rng, a.n):
         links, jac = evaluate(mujoco, model, data, q)
         cases.append({"qpos": q, "links": links, "hand_jacobian": jac})
-    doc = {"source": "MuJoCo %s on panda_nomesh.xml (tools/mujoco_ref.py goldens --n %d --seed %d)"
+    doc = {"source": "MuJoCo %s on Menagerie's panda.xml without meshes (tools/mujoco_ref.py goldens --n %d --seed %d)"
            % (mujoco.__version__, a.n, a.seed), "cases": cases}
     with open(os.path.join(DATA, "kinematics_golden.json"), "w") as f:
         json.dump(doc, f, indent=1)
@@ -166,7 +181,7 @@ def cmd_goldens(a):
             continue
         trajs.append({"qpos0": DEFAULT_QPOS, "ctrl": target, "qpos": [s["qpos"] for s in steps],
                       "hand_pos": [s["links"]["hand"]["pos"] for s in steps]})
-    doc = {"source": "MuJoCo %s on panda_nomesh.xml with per-dof PD actuators (tools/mujoco_ref.py goldens --seed %d)"
+    doc = {"source": "MuJoCo %s on Menagerie's panda.xml without meshes with per-dof PD actuators (tools/mujoco_ref.py goldens --seed %d)"
            % (mujoco.__version__, a.seed), "mass": mass, "trajectories": trajs}
     with open(os.path.join(DATA, "dynamics_golden.json"), "w") as f:
         json.dump(doc, f)
@@ -304,7 +319,9 @@ def lowest(sample, size):
 
 
 def main():
+    global MODEL
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default=MODEL, help="MuJoCo Menagerie's franka_emika_panda/panda.xml")
     sub = p.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("goldens")
     g.add_argument("--n", type=int, default=64)
@@ -325,6 +342,7 @@ def main():
     c.add_argument("--qtol", type=float, default=1e-3, help="qpos (rad, m)")
     sub.add_parser("box")
     a = p.parse_args()
+    MODEL = a.model
     {"goldens": cmd_goldens, "sample": cmd_sample, "trace": cmd_trace, "compare": cmd_compare, "box": cmd_box}[a.cmd](a)
 
 

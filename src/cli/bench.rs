@@ -44,7 +44,7 @@ pub struct Args {
     /// One JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
-    /// bc: samples in the timed mini-batch (SPEC: a tenth of the full buffer of 1000 x 10).
+    /// bc: samples in the timed mini-batch (the recipe: a tenth of the full buffer of 1000 x 10).
     #[arg(long, default_value_t = 1000)]
     pub batch: usize,
     /// bc: where the student runs.

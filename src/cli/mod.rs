@@ -15,9 +15,10 @@ use std::process::ExitCode;
 #[derive(Parser, Debug)]
 #[command(name = "grasp-gpu", version, about = "A GPU engine that teaches a Franka Panda to grasp")]
 pub struct Cli {
-    /// Configuration file (TOML); missing keys take the reference recipe's values.
-    #[arg(long, short = 'c', global = true, default_value = crate::config::DEFAULT_CONFIG)]
-    pub config: PathBuf,
+    /// Configuration file (TOML); missing keys take the reference recipe's values (default: the
+    /// built-in configuration, which `config --print` shows).
+    #[arg(long, short = 'c', global = true)]
+    pub config: Option<PathBuf>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -39,20 +40,36 @@ pub enum Command {
     /// Evaluate a trained policy: its episode, then the scripted grasp-and-lift; success rate,
     /// eval.json and (--record) MP4 videos in the log folder.
     Eval(eval::Args),
+    /// Show the configuration in effect.
+    Config(ConfigArgs),
 }
 
+#[derive(clap::Args, Debug)]
+pub struct ConfigArgs {
+    /// Write the configuration as TOML to stdout: without --config the built-in default, documented
+    /// key by key; with it, every value that file resolves to.
+    #[arg(long, required = true)]
+    print: bool,
+}
+
+/// `config --print`.
+fn print_config(cfg: &crate::config::Config, from_file: bool) -> anyhow::Result<()> {
+    print!("{}", if from_file { cfg.to_toml() } else { crate::config::DEFAULT_TOML.to_string() });
+    Ok(())
+}
 
 
 /// Runs a command; errors print as one line. Exit codes: 0 ok, 1 failure, 2 bad input (config,
 /// arguments, input files) or no usable GPU adapter.
 pub fn run(cli: Cli) -> ExitCode {
-    let result = crate::config::Config::load(&cli.config).and_then(|cfg| match &cli.command {
+    let result = crate::config::Config::load_or_default(cli.config.as_deref()).and_then(|cfg| match &cli.command {
         Command::Info => info::run(),
         Command::Trace(args) => trace::run(&cfg, args),
         Command::Bench(args) => bench::run(&cfg, args),
         Command::Render(args) => render::run(&cfg, args),
         Command::Train(args) => train::run(&cfg, args),
         Command::Eval(args) => eval::run(&cfg, args),
+        Command::Config(_) => print_config(&cfg, cli.config.is_some()),
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

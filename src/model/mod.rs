@@ -94,9 +94,9 @@ impl Model {
     /// Loads the URDF named by the config and flattens it with the config's joint and PD numbers.
     pub fn load(cfg: &Config) -> Result<Self> {
         let load = || {
-            let path = crate::config::resolve(&cfg.robot.urdf).context("cannot load the robot")?;
-            let desc = urdf::load(&path)?;
-            Self::from_desc(desc, cfg).with_context(|| format!("robot {}", path.display()))
+            let path = cfg.robot.urdf.as_deref();
+            let desc = urdf::load(path).context("cannot load the robot")?;
+            Self::from_desc(desc, cfg).with_context(|| format!("robot {}", path.map_or("(built-in)".into(), |p| p.display().to_string())))
         };
         load().map_err(crate::config::InputError::wrap)
     }

@@ -7,9 +7,12 @@ use std::path::Path;
 
 const DEFAULT_RGBA: [f32; 4] = [0.8, 0.8, 0.8, 1.0];
 
-pub fn load(path: &Path) -> Result<RobotDesc> {
-    let file = path.display();
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read URDF {file}"))?;
+/// The URDF at `path`, or the built-in Panda.
+pub fn load(path: Option<&Path>) -> Result<RobotDesc> {
+    let (text, file) = match path {
+        Some(p) => (std::fs::read_to_string(p).with_context(|| format!("cannot read URDF {}", p.display()))?, p.display().to_string()),
+        None => (crate::config::BUILT_IN_URDF.to_string(), "(built-in Franka Panda)".to_string()),
+    };
     let robot = urdf_rs::read_from_string(&text).map_err(|e| anyhow::anyhow!("malformed URDF {file}: {e}"))?;
     from_urdf(&robot).with_context(|| format!("URDF {file}"))
 }

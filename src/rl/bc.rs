@@ -1,4 +1,4 @@
-//! Stage 2 (SPEC): the stereo-vision student, its loss, the behaviour-cloning update and the DAgger
+//! Stage 2 (docs/recipe.md): the stereo-vision student, its loss, the behaviour-cloning update and the DAgger
 //! rule. The student sees only the two camera views and the hand's pose; it imitates the teacher's
 //! actions and, as a training aid, regresses the box's pose from each view.
 //!

@@ -1,4 +1,4 @@
-//! Stage 2's loop (SPEC): the teacher acts on privileged observations, the student on what the
+//! Stage 2's loop (docs/recipe.md): the teacher acts on privileged observations, the student on what the
 //! cameras see; each environment executes the student's action where it is near the teacher's (DAgger),
 //! every step goes into the FIFO buffer, then the student learns from random mini-batches of it. Logs,
 //! TensorBoard scalars and checkpoint_<iter>.ckpt files go to the log folder, as in stage 1.

@@ -1,4 +1,4 @@
-//! The teacher's networks (SPEC stage 1): separate actor and critic MLPs with ReLU, and a Gaussian
+//! The teacher's networks (docs/recipe.md, stage 1): separate actor and critic MLPs with ReLU, and a Gaussian
 //! policy with one learned standard deviation per action dimension ("scalar" std, as rsl_rl).
 
 use burn::module::{Module, Param};

@@ -1,4 +1,4 @@
-//! The grasp task (SPEC): bring the open gripper to a graspable pose over a randomly placed box.
+//! The grasp task (docs/recipe.md): bring the open gripper to a graspable pose over a randomly placed box.
 //! One step: action IK -> physics substeps -> grasp_task.wgsl (reward, done, resets, observations).
 //! The IK and the task compute the poses they need themselves, so the step skips the kinematics
 //! stage: `sim.forward` refreshes xpos/xquat for whoever draws the scene. No host copy: actions, observations, rewards and flags are Burn

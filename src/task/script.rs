@@ -1,4 +1,4 @@
-//! The scripted grasp-and-lift that follows the policy in evaluation (SPEC "Evaluation"), and its
+//! The scripted grasp-and-lift that follows the policy in evaluation (docs/recipe.md, "Evaluation"), and its
 //! success rule. The policy leaves the open gripper around the box; the script then runs four equal
 //! phases, each driving the hand with the full IK (`Sim::reach`, from the current joints, every
 //! control step) to one fixed target: close the gripper at the reached pose, lift it by
@@ -144,7 +144,7 @@ impl Script {
         sim.physics(s);
     }
 
-    /// SPEC's success, judged at the end of the lift phase: the box centre at least
+    /// The recipe's success, judged at the end of the lift phase: the box centre at least
     /// `success_height` above `start_z` (its height at reset), and between the fingers.
     pub fn lifted(&self, start_z: f32, end_of_lift: &Snapshot) -> bool {
         let c = [end_of_lift.box_pose[0], end_of_lift.box_pose[1], end_of_lift.box_pose[2]];

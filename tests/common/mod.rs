@@ -73,7 +73,7 @@ pub fn rotation_angle(a: [f64; 4], b: [f64; 4]) -> f64 {
     if s.is_nan() { f64::INFINITY } else { 2.0 * s.min(1.0).asin() }
 }
 
-/// The hand (or box) pointing down, turned by `yaw` about z: q_yaw * (0, 1, 0, 0), as SPEC's reset.
+/// The hand (or box) pointing down, turned by `yaw` about z: q_yaw * (0, 1, 0, 0), as the recipe's reset.
 pub fn down(yaw: f32) -> [f32; 4] {
     grasp_gpu::cpu::math::quat_mul(grasp_gpu::cpu::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
 }
