@@ -207,7 +207,10 @@ fn train_resume_continues_from_the_saved_iteration_and_learning_rate() {
     let err = stderr(&o);
     assert!(err.contains("model_2.ckpt (iteration 2") && err.contains(&format!("learning rate {lr:.2e}")), "{err}");
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("] 3/3 ") && !out.contains("] 1/3 "), "continues at iteration 3: {out}");
+    assert!(!out.contains("1/3 |"), "continues at iteration 3: {out}");
+    // Off a terminal: no bar, one plain line for the iteration with its progress.
+    let lines: Vec<&str> = out.lines().filter(|l| l.contains(" | ")).collect();
+    assert!(lines.len() == 1 && lines[0].starts_with("3/3 | ") && lines[0].ends_with(" ETA 00:00:00"), "{out}");
     assert!(dir.join("model_3.ckpt").exists());
 }
 

@@ -89,7 +89,7 @@ fn ppo_learns_the_fast_env_and_tensorboard_reads_its_events() {
     let dir = tmp("fast");
     let mut runner = Runner::new(Fast::new(64), ppo, dir.clone(), dev).unwrap();
     let mut lines = Vec::new();
-    runner.learn(40, |l| lines.push(l.to_string())).unwrap();
+    runner.learn(40, |l: &str| lines.push(l.to_string())).unwrap();
     let after = greedy_reward(&runner.ppo);
     eprintln!("fast env: greedy reward {before:.3} -> {after:.3} in 40 iterations");
     assert!(after > 0.97 && after > before + 0.1, "PPO did not learn: {before} -> {after}");
@@ -150,7 +150,7 @@ fn ppo_also_trains_with_the_networks_on_the_gpu_device() {
     let ppo = Ppo::new(&c, 2, 2, &dev, 5);
     let mut runner = Runner::new(Fast::new(16), ppo, tmp("gpu"), Device::flex()).unwrap();
     let mut lines = Vec::new();
-    runner.learn(2, |l| lines.push(l.to_string())).unwrap();
+    runner.learn(2, |l: &str| lines.push(l.to_string())).unwrap();
     assert!(lines.iter().any(|l| l.contains("2/2")), "{lines:?}");
     let std = runner.ppo.model.std.val();
     assert_eq!(std.device(), dev, "the networks stayed on the GPU device");

@@ -3,6 +3,7 @@
 pub mod bench;
 mod eval;
 mod info;
+mod progress;
 mod render;
 mod trace;
 mod train;

@@ -3,6 +3,7 @@
 //! config go to logs/<experiment>_<stage>/.
 
 use super::InputError;
+use super::progress::Progress;
 use crate::config::{Config, PpoConfig};
 use crate::rl::bc::Bc;
 use crate::rl::checkpoint;
@@ -155,7 +156,8 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         dir.display()
     );
     on_ctrl_c(runner.stop.clone())?;
-    runner.learn(cfg.ppo.max_iterations, |line| println!("{line}"))
+    let progress = Progress::new(runner.iteration, cfg.ppo.max_iterations);
+    runner.learn(cfg.ppo.max_iterations, progress)
 }
 
 /// The first Ctrl-C sets `stop` (the loop saves and returns after its iteration), a second exits.
@@ -222,5 +224,6 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
         dir.display()
     );
     on_ctrl_c(d.stop.clone())?;
-    d.learn(b.max_iterations, |line| println!("{line}"))
+    let progress = Progress::new(d.iteration, b.max_iterations);
+    d.learn(b.max_iterations, progress)
 }

@@ -11,7 +11,7 @@ use super::checkpoint::{self, Blocks, STUDENT};
 use super::env::VisionEnv;
 use super::nets::Mlp;
 use super::ppo::permutation;
-use super::runner::{keep, save_or_stop};
+use super::runner::{Report, keep, save_or_stop};
 use super::tensorboard::EventWriter;
 use crate::config::BcConfig;
 use anyhow::{Context, Result, bail};
@@ -143,7 +143,7 @@ impl<E: VisionEnv> Distiller<E> {
     }
 
     /// Trains until `until` iterations are done (or Ctrl-C); `log` receives one summary per iteration.
-    pub fn learn(&mut self, until: usize, mut log: impl FnMut(&str)) -> Result<()> {
+    pub fn learn(&mut self, until: usize, mut log: impl Report) -> Result<()> {
         let nn = self.bc.device.clone();
         let obs = self.env.reset(true)?;
         let mut obs = keep(obs.get("policy").context("no policy observations")?.clone(), &nn);
@@ -222,14 +222,8 @@ impl<E: VisionEnv> Distiller<E> {
                 }
                 t.flush()?;
             }
-            let bar_w = 20;
-            let filled_bar = self.iteration * bar_w / until.max(1);
-            log(&format!(
-                "[{}{}] {}/{} | collect {:.2}s update {:.2}s ({} x {}) | action {:.4} pose {:.4} | student {:.0}% | buffer {} | elapsed {:.0}s ETA {:.0}s",
-                "#".repeat(filled_bar),
-                ".".repeat(bar_w - filled_bar),
-                self.iteration,
-                until,
+            let summary = format!(
+                "collect {:.2}s update {:.2}s ({} x {}) | action {:.4} pose {:.4} | student {:.0}% | buffer {}",
                 collection,
                 update,
                 cfg.epochs * cfg.mini_batches,
@@ -238,9 +232,8 @@ impl<E: VisionEnv> Distiller<E> {
                 pose_loss,
                 100.0 * student_steps / steps as f32,
                 filled,
-                self.total_time,
-                eta
-            ));
+            );
+            log.iteration(self.iteration, until, &summary, self.total_time, eta);
             if save_or_stop(self.iteration, until, cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }

@@ -47,16 +47,40 @@ pub(crate) fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
     t.to_device(device).mul_scalar(1.0)
 }
 
+/// Where a training loop reports: one summary per iteration with its progress, and notes.
+pub trait Report {
+    /// `summary`: the iteration's figures; `elapsed_s`, `eta_s`: training time so far and to `until`.
+    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64);
+    /// Anything else ("saved ...").
+    fn note(&mut self, line: &str);
+}
+
+/// The iteration's line as plain text, progress included: "12/300 | <summary> | elapsed 00:01:03 ETA 00:25:12".
+pub fn plain_line(iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) -> String {
+    let t = |s: f64| indicatif::FormattedDuration(std::time::Duration::from_secs_f64(s.max(0.0)));
+    format!("{iteration}/{until} | {summary} | elapsed {} ETA {}", t(elapsed_s), t(eta_s))
+}
+
+/// A closure gets every line as plain text.
+impl<F: FnMut(&str)> Report for F {
+    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) {
+        self(&plain_line(iteration, until, summary, elapsed_s, eta_s));
+    }
+    fn note(&mut self, line: &str) {
+        self(line);
+    }
+}
+
 /// The end of a training iteration: a checkpoint every `interval` iterations, at `until` and after
 /// Ctrl-C (`stop`); true when the loop must stop.
-pub(crate) fn save_or_stop(iteration: usize, until: usize, interval: usize, stop: &AtomicBool, save: impl FnOnce() -> Result<PathBuf>, log: &mut impl FnMut(&str)) -> Result<bool> {
+pub(crate) fn save_or_stop(iteration: usize, until: usize, interval: usize, stop: &AtomicBool, save: impl FnOnce() -> Result<PathBuf>, log: &mut impl Report) -> Result<bool> {
     let stopping = stop.load(Ordering::SeqCst);
     if iteration % interval == 0 || iteration == until || stopping {
         let p = save()?;
-        log(&format!("saved {}", p.display()));
+        log.note(&format!("saved {}", p.display()));
     }
     if stopping {
-        log("interrupted: checkpoint saved, stopping");
+        log.note("interrupted: checkpoint saved, stopping");
     }
     Ok(stopping)
 }
@@ -84,7 +108,7 @@ impl<E: VecEnv> Runner<E> {
     }
 
     /// Trains until `until` iterations are done (or Ctrl-C); `log` receives one summary per iteration.
-    pub fn learn(&mut self, until: usize, mut log: impl FnMut(&str)) -> Result<()> {
+    pub fn learn(&mut self, until: usize, mut log: impl Report) -> Result<()> {
         let nn = self.ppo.device.clone();
         let obs = self.env.reset(true)?;
         let mut obs = keep(obs.get("policy").context("no policy observations")?.clone(), &nn);
@@ -126,8 +150,9 @@ impl<E: VecEnv> Runner<E> {
             let steps = (self.ppo.cfg.steps_per_env * self.env.num_envs()) as u64;
             self.total_steps += steps;
             self.total_time += collection + learning;
-            let line = self.log_iteration(&stats, ep, steps, collection, learning, start, until)?;
-            log(&line);
+            let summary = self.log_iteration(&stats, ep, steps, collection, learning)?;
+            let eta = self.total_time / (self.iteration - start) as f64 * (until - self.iteration) as f64;
+            log.iteration(self.iteration, until, &summary, self.total_time, eta);
             if save_or_stop(self.iteration, until, self.ppo.cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }
@@ -136,7 +161,7 @@ impl<E: VecEnv> Runner<E> {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn log_iteration(&mut self, s: &UpdateStats, ep: Episodes, steps: u64, collection: f64, learning: f64, start: usize, until: usize) -> Result<String> {
+    fn log_iteration(&mut self, s: &UpdateStats, ep: Episodes, steps: u64, collection: f64, learning: f64) -> Result<String> {
         let it = self.iteration as i64;
         let read = |t: Tensor<1>| t.into_scalar::<f32>();
         let count = read(ep.count);
@@ -166,16 +191,8 @@ impl<E: VecEnv> Runner<E> {
             }
         }
         w.flush()?;
-        let done = self.iteration - start;
-        let eta = self.total_time / done as f64 * (until - self.iteration) as f64;
-        let bar_w = 20;
-        let filled = self.iteration * bar_w / until.max(1);
         Ok(format!(
-            "[{}{}] {}/{} | {:.0} steps/s | collect {:.2}s learn {:.2}s{} | value {:.4} surrogate {:.4} | std {:.3} | lr {:.1e} | elapsed {:.0}s ETA {:.0}s",
-            "#".repeat(filled),
-            ".".repeat(bar_w - filled),
-            self.iteration,
-            until,
+            "{:.0} steps/s | collect {:.2}s learn {:.2}s{} | value {:.4} surrogate {:.4} | std {:.3} | lr {:.1e}",
             fps,
             collection,
             learning,
@@ -184,8 +201,6 @@ impl<E: VecEnv> Runner<E> {
             s.surrogate_loss,
             mean_std,
             self.ppo.lr,
-            self.total_time,
-            eta
         ))
     }
 }
