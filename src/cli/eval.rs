@@ -306,8 +306,8 @@ impl Recorder {
 
 /// Angle (degrees) between two unit quaternions, whatever their signs.
 fn turned_deg(a: &[f32], b: &[f32]) -> f32 {
-    let d: f32 = (0..4).map(|k| a[k] * b[k]).sum();
-    (2.0 * d.abs().min(1.0).acos()).to_degrees()
+    use crate::model::pose::quat;
+    quat([a[0], a[1], a[2], a[3]]).angle_between(quat([b[0], b[1], b[2], b[3]])).to_degrees()
 }
 
 pub fn run(base: &Config, args: &Args) -> Result<()> {

@@ -157,8 +157,8 @@ pub fn parse(text: &str, nq: usize, nv: usize) -> Result<Vec<EnvIn>> {
                 Some(v) => numbers(v, 4, &name("box_quat"))?.try_into().unwrap(),
                 None => BOX_QUAT,
             };
-            let n = box_quat.iter().map(|x| x * x).sum::<f32>().sqrt();
-            if !(n > 1e-6) {
+            let q = crate::model::pose::quat(box_quat);
+            if !(q.length() > 1e-6) {
                 bail!("`{}` is not a rotation (zero length)", name("box_quat"));
             }
             let ctrl = match field("ctrl") {
@@ -195,7 +195,7 @@ pub fn parse(text: &str, nq: usize, nv: usize) -> Result<Vec<EnvIn>> {
                 }
                 None => None,
             };
-            Ok(EnvIn { qpos, qvel, box_pos, box_quat: box_quat.map(|x| x / n), box_free, box_size, box_mass, ctrl })
+            Ok(EnvIn { qpos, qvel, box_pos, box_quat: crate::model::pose::wxyz(q.normalize()), box_free, box_size, box_mass, ctrl })
         })
         .collect()
 }

@@ -1,4 +1,5 @@
-//! Twin of shaders/shared/quat.wgsl: quaternions [w, x, y, z] in f32, the same formulas.
+//! Twin of shaders/shared/quat.wgsl: quaternions [w, x, y, z] in f32, the same formulas in the same
+//! order (why the twins do not use glam: see the module comment of cpu).
 
 pub type V3 = [f32; 3];
 pub type Q = [f32; 4];

@@ -2,7 +2,7 @@
 //! GPU, MuJoCo's naming: body, dof, geom, qpos, qvel). Bodies are in tree order: parents first.
 
 pub mod gpu;
-pub mod math;
+pub mod pose;
 mod urdf;
 
 use crate::config::Config;

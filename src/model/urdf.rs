@@ -1,8 +1,8 @@
 //! URDF -> RobotDesc with urdf-rs. Every error names the file and the element at fault.
 
-use super::math::{mat_from_quat, quat_from_rpy, rotate_inertia};
 use super::{BodyDesc, GeomDesc, JointDesc, JointKind, RobotDesc, Shape};
 use anyhow::{Context, Result, bail};
+use glam::{DMat3, DQuat, DVec3, EulerRot};
 use std::path::Path;
 
 const DEFAULT_RGBA: [f32; 4] = [0.8, 0.8, 0.8, 1.0];
@@ -73,7 +73,7 @@ fn from_urdf(robot: &urdf_rs::Robot) -> Result<RobotDesc> {
             joint,
             mass: inertial.mass.value,
             com: inertial.origin.xyz.0,
-            inertia: rotate_inertia(mat_from_quat(quat_from_rpy(inertial.origin.rpy.0)), inertia),
+            inertia: rotate_inertia(inertial.origin.rpy.0, inertia),
             collision,
             visual,
         });
@@ -123,4 +123,49 @@ fn material_rgba(robot: &urdf_rs::Robot, m: Option<&urdf_rs::Material>) -> [f32;
     let own = m.color.as_ref();
     let named = || robot.materials.iter().find(|r| r.name == m.name).and_then(|r| r.color.as_ref());
     own.or_else(named).map_or(DEFAULT_RGBA, |c| c.rgba.0.map(|x| x as f32))
+}
+
+/// URDF rpy (fixed axes X, then Y, then Z): q = qz(yaw) qy(pitch) qx(roll), as (w, x, y, z).
+fn quat_from_rpy([roll, pitch, yaw]: [f64; 3]) -> [f64; 4] {
+    let q = DQuat::from_euler(EulerRot::ZYX, yaw, pitch, roll);
+    [q.w, q.x, q.y, q.z]
+}
+
+/// An inertia (ixx, iyy, izz, ixy, ixz, iyz) given in a frame turned by rpy, in the link's frame:
+/// R I R^T, same packing.
+fn rotate_inertia(rpy: [f64; 3], [ixx, iyy, izz, ixy, ixz, iyz]: [f64; 6]) -> [f64; 6] {
+    let [w, x, y, z] = quat_from_rpy(rpy);
+    let r = DMat3::from_quat(DQuat::from_xyzw(x, y, z, w));
+    let o = r * DMat3::from_cols(DVec3::new(ixx, ixy, ixz), DVec3::new(ixy, iyy, iyz), DVec3::new(ixz, iyz, izz)) * r.transpose();
+    [o.x_axis.x, o.y_axis.y, o.z_axis.z, o.y_axis.x, o.z_axis.x, o.z_axis.y]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::{FRAC_1_SQRT_2, FRAC_PI_2};
+
+    fn close(a: &[f64], b: &[f64]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    #[test]
+    fn rpy_matches_axis_rotations() {
+        // roll -pi/2 is MuJoCo's quat "1 -1 0 0" (normalised)
+        let q = quat_from_rpy([-FRAC_PI_2, 0.0, 0.0]);
+        assert!(close(&q, &[FRAC_1_SQRT_2, -FRAC_1_SQRT_2, 0.0, 0.0]), "{q:?}");
+        // pitch then yaw about the fixed axes: R = Rz Ry, so x goes to Rz (Ry x) = -z
+        let [w, x, y, z] = quat_from_rpy([0.0, FRAC_PI_2, FRAC_PI_2]);
+        let v = DQuat::from_xyzw(x, y, z, w) * DVec3::X;
+        assert!(close(&v.to_array(), &[0.0, 0.0, -1.0]), "{v:?}");
+    }
+
+    #[test]
+    fn inertia_rotation_about_z_swaps_axes() {
+        let i = rotate_inertia([0.0, 0.0, FRAC_PI_2], [1.0, 2.0, 3.0, 0.0, 0.0, 0.0]);
+        assert!(close(&i, &[2.0, 1.0, 3.0, 0.0, 0.0, 0.0]), "{i:?}");
+        // a product of inertia moves with its axes: ixy about z by pi/2 flips sign
+        let i = rotate_inertia([0.0, 0.0, FRAC_PI_2], [1.0, 1.0, 3.0, 0.5, 0.0, 0.0]);
+        assert!(close(&i, &[1.0, 1.0, 3.0, -0.5, 0.0, 0.0]), "{i:?}");
+    }
 }

@@ -5,13 +5,14 @@
 use super::gpu::Tri;
 use crate::model::Model;
 use crate::model::gpu::{GEOM_BOX, GEOM_CAPSULE, GEOM_CYLINDER, GEOM_SPHERE, GEOM_VISUAL, Geom};
+use glam::DVec3;
 
 /// Segments around the axis of capsules, cylinders and spheres.
 pub const SEGMENTS: usize = 8;
 /// Latitude bands per hemisphere of capsules and spheres.
 pub const RINGS: usize = 2;
 
-type V3 = [f64; 3];
+type V3 = DVec3;
 
 /// The visual geoms of `model` (bodies 0..n_body) and a box of `box_half` extents, coloured
 /// `box_rgb`, on body index n_body (posed by box_pose).
@@ -21,13 +22,12 @@ pub fn scene(model: &Model, box_half: [f32; 3], box_rgb: [f32; 3]) -> Vec<Tri> {
         let rgb = [g.rgba[0], g.rgba[1], g.rgba[2]];
         push(&mut tris, g.body, rgb, &geom_triangles(g));
     }
-    let half = box_half.map(f64::from);
-    push(&mut tris, model.n_body() as u32, box_rgb, &box_triangles(half));
+    push(&mut tris, model.n_body() as u32, box_rgb, &box_triangles(DVec3::from_array(box_half.map(f64::from))));
     tris
 }
 
 fn push(out: &mut Vec<Tri>, body: u32, rgb: [f32; 3], tris: &[[V3; 3]]) {
-    let f = |v: V3| v.map(|x| x as f32);
+    let f = |v: V3| v.as_vec3().to_array();
     out.extend(tris.iter().map(|&[a, b, c]| Tri { a: f(a), body, b: f(b), pad0: 0, c: f(c), pad1: 0, rgb, pad2: 0 }));
 }
 
@@ -35,15 +35,15 @@ fn push(out: &mut Vec<Tri>, body: u32, rgb: [f32; 3], tris: &[[V3; 3]]) {
 pub fn geom_triangles(g: &Geom) -> Vec<[V3; 3]> {
     let s = g.size.map(f64::from);
     let local = match g.kind {
-        GEOM_BOX => box_triangles([s[0], s[1], s[2]]),
+        GEOM_BOX => box_triangles(DVec3::new(s[0], s[1], s[2])),
         GEOM_CAPSULE => lathe(&capsule_profile(s[0], s[1])),
         GEOM_CYLINDER => lathe(&[[0.0, -s[1]], [s[0], -s[1]], [s[0], s[1]], [0.0, s[1]]]),
         GEOM_SPHERE => lathe(&capsule_profile(s[0], 0.0)),
         k => unreachable!("geom kind {k} has no tessellation"),
     };
-    let q = g.quat.map(f64::from);
-    let p = [g.pos[0], g.pos[1], g.pos[2]].map(f64::from);
-    local.iter().map(|t| t.map(|v| add(p, rotate(q, v)))).collect()
+    let q = crate::model::pose::quat(g.quat).as_dquat();
+    let p = DVec3::new(g.pos[0].into(), g.pos[1].into(), g.pos[2].into());
+    local.iter().map(|t| t.map(|v| p + q * v)).collect()
 }
 
 /// (radius, z) from the bottom pole to the top pole of a capsule (half_length 0: a sphere).
@@ -63,7 +63,7 @@ fn capsule_profile(r: f64, h: f64) -> Vec<[f64; 2]> {
 fn lathe(profile: &[[f64; 2]]) -> Vec<[V3; 3]> {
     let ring = |[r, z]: [f64; 2], i: usize| {
         let a = std::f64::consts::TAU * (i % SEGMENTS) as f64 / SEGMENTS as f64;
-        [r * a.cos(), r * a.sin(), z]
+        DVec3::new(r * a.cos(), r * a.sin(), z)
     };
     let mut out = Vec::new();
     for w in profile.windows(2) {
@@ -87,7 +87,7 @@ fn box_triangles(h: V3) -> Vec<[V3; 3]> {
         for s in [-1.0, 1.0] {
             let (u, v) = ((k + 1) % 3, (k + 2) % 3);
             let corner = |a: f64, b: f64| {
-                let mut p = [0.0; 3];
+                let mut p = DVec3::ZERO;
                 p[k] = s * h[k];
                 p[u] = a * h[u];
                 p[v] = b * s * h[v];
@@ -101,41 +101,19 @@ fn box_triangles(h: V3) -> Vec<[V3; 3]> {
     out
 }
 
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn rotate([w, x, y, z]: [f64; 4], v: V3) -> V3 {
-    let m = crate::model::math::mat_from_quat([w, x, y, z]);
-    [0, 1, 2].map(|i| m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn sub(a: V3, b: V3) -> V3 {
-        [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-    }
-
-    fn cross(a: V3, b: V3) -> V3 {
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    }
-
-    fn dot(a: V3, b: V3) -> f64 {
-        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    }
-
     /// Every face of a convex primitive points away from its centre and none is degenerate; the mesh
     /// is closed and consistently wound: every directed edge meets its reverse exactly once.
     fn check_closed_outward(tris: &[[V3; 3]], centre: V3) {
-        let key = |v: V3| v.map(|x| (x * 1e9).round() as i64);
+        let key = |v: V3| v.to_array().map(|x| (x * 1e9).round() as i64);
         let mut edges = std::collections::HashMap::new();
         for &[a, b, c] in tris {
-            let n = cross(sub(b, a), sub(c, a));
-            assert!(dot(n, n) > 1e-14, "degenerate triangle {a:?} {b:?} {c:?}");
-            let centroid = [0, 1, 2].map(|i| (a[i] + b[i] + c[i]) / 3.0);
-            assert!(dot(n, sub(centroid, centre)) > 0.0, "inward face {a:?} {b:?} {c:?}");
+            let n = (b - a).cross(c - a);
+            assert!(n.length_squared() > 1e-14, "degenerate triangle {a:?} {b:?} {c:?}");
+            assert!(n.dot((a + b + c) / 3.0 - centre) > 0.0, "inward face {a:?} {b:?} {c:?}");
             for (p, q) in [(a, b), (b, c), (c, a)] {
                 *edges.entry((key(p), key(q))).or_insert(0) += 1;
             }
@@ -147,13 +125,13 @@ mod tests {
 
     #[test]
     fn primitives_are_closed_and_face_outwards() {
-        check_closed_outward(&box_triangles([0.04, 0.015, 0.03]), [0.0; 3]);
-        check_closed_outward(&lathe(&[[0.0, -0.05], [0.07, -0.05], [0.07, 0.05], [0.0, 0.05]]), [0.0; 3]);
+        check_closed_outward(&box_triangles(DVec3::new(0.04, 0.015, 0.03)), DVec3::ZERO);
+        check_closed_outward(&lathe(&[[0.0, -0.05], [0.07, -0.05], [0.07, 0.05], [0.0, 0.05]]), DVec3::ZERO);
         let capsule = lathe(&capsule_profile(0.06, 0.1));
-        check_closed_outward(&capsule, [0.0; 3]);
+        check_closed_outward(&capsule, DVec3::ZERO);
         // Two pole fans and 2 RINGS - 1 bands of quads.
         assert_eq!(capsule.len(), 4 * SEGMENTS * RINGS);
-        check_closed_outward(&lathe(&capsule_profile(0.05, 0.0)), [0.0; 3]);
+        check_closed_outward(&lathe(&capsule_profile(0.05, 0.0)), DVec3::ZERO);
     }
 
     #[test]

@@ -58,13 +58,12 @@ pub struct Launch {
 
 /// Pinhole camera of a checked config: orthonormal basis, focal length in pixels, principal point.
 pub fn camera(c: &CameraConfig) -> Camera {
-    use crate::cpu::math::{cross, dot, sub};
-    let unit = |a: [f32; 3]| a.map(|x| x / dot(a, a).sqrt());
-    let fwd = unit(sub(c.look_at, c.pos));
-    let right = unit(cross(fwd, c.up));
-    let up = cross(right, fwd);
+    use glam::Vec3;
+    let fwd = (Vec3::from(c.look_at) - Vec3::from(c.pos)).normalize();
+    let right = fwd.cross(c.up.into()).normalize();
+    let up = right.cross(fwd);
     let f = 0.5 * c.height as f32 / (0.5 * c.fovy_deg.to_radians()).tan();
-    Camera { pos: c.pos, fx: f, right, fy: f, up, cx: 0.5 * c.width as f32, fwd, cy: 0.5 * c.height as f32 }
+    Camera { pos: c.pos, fx: f, right: right.into(), fy: f, up: up.into(), cx: 0.5 * c.width as f32, fwd: fwd.into(), cy: 0.5 * c.height as f32 }
 }
 
 impl Renderer {
@@ -81,7 +80,7 @@ impl Renderer {
         }
         let mut radii = vec![0f32; n_body + 1];
         for t in &tris {
-            let r = [t.a, t.b, t.c].iter().map(|v| crate::cpu::math::length(*v)).fold(0.0, f32::max);
+            let r = [t.a, t.b, t.c].iter().map(|&v| glam::Vec3::from(v).length()).fold(0.0, f32::max);
             radii[t.body as usize] = radii[t.body as usize].max(r);
         }
         let have = sim.gpu.limits.max_compute_workgroup_storage_size;

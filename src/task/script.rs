@@ -9,7 +9,9 @@
 
 use crate::config::EvalConfig;
 use crate::cpu::grasp_task::keypoint_distance;
-use crate::cpu::math::{V3, add, dot, quat_normalize, quat_rotate, scale, sub};
+use crate::cpu::math::{V3, add, quat_rotate};
+use crate::model::pose::{quat, wxyz};
+use glam::Vec3;
 use crate::cpu::tree::Tree;
 use crate::sim::{Sim, State};
 use crate::task::gpu::TaskOpt;
@@ -80,10 +82,10 @@ pub fn snapshot(sim: &Sim, s: &State, task: &TaskOpt) -> Result<Vec<Snapshot>> {
 /// Whether `c` lies between the pads `a` and `b`: its projection falls on the segment a-b, and it is
 /// at most `radius` from that segment.
 pub fn between(c: V3, [a, b]: [V3; 2], radius: f32) -> bool {
-    let ab = sub(b, a);
-    let t = dot(sub(c, a), ab) / dot(ab, ab).max(1e-12);
-    let off = sub(c, add(a, scale(ab, t)));
-    (0.0..=1.0).contains(&t) && dot(off, off) <= radius * radius
+    let (c, a, b) = (Vec3::from(c), Vec3::from(a), Vec3::from(b));
+    let ab = b - a;
+    let t = (c - a).dot(ab) / ab.length_squared().max(1e-12);
+    (0.0..=1.0).contains(&t) && (c - (a + ab * t)).length_squared() <= radius * radius
 }
 
 pub struct Script {
@@ -110,8 +112,8 @@ impl Script {
             Phase::Carry => [c.carry_pos[0], c.carry_pos[1], c.carry_pos[2], qw, qx, qy, qz],
             Phase::Home => {
                 let h = c.home_pose;
-                let q = quat_normalize([h[3], h[4], h[5], h[6]]);
-                [h[0], h[1], h[2], q[0], q[1], q[2], q[3]]
+                let [qw, qx, qy, qz] = wxyz(quat([h[3], h[4], h[5], h[6]]).normalize());
+                [h[0], h[1], h[2], qw, qx, qy, qz]
             }
         }
     }
@@ -129,10 +131,12 @@ impl Script {
         }
         let from = if k < quarter { reached } else { self.target(self.phase(k - quarter), reached) };
         let t = (into + 1) as f32 / ramp as f32;
-        let sign = if (3..7).map(|i| from[i] * to[i]).sum::<f32>() < 0.0 { -1.0 } else { 1.0 };
-        let q = quat_normalize(std::array::from_fn(|i| (1.0 - t) * sign * from[3 + i] + t * to[3 + i]));
-        let p: [f32; 3] = std::array::from_fn(|i| from[i] + t * (to[i] - from[i]));
-        [p[0], p[1], p[2], q[0], q[1], q[2], q[3]]
+        let pose = |p: [f32; 7]| (Vec3::new(p[0], p[1], p[2]), quat([p[3], p[4], p[5], p[6]]));
+        let ((p0, q0), (p1, q1)) = (pose(from), pose(to));
+        // glam's lerp is the normalised one, along the shorter arc; ends exactly on `to`'s sign.
+        let q0 = if q0.dot(q1) < 0.0 { -q0 } else { q0 };
+        let (p, [qw, qx, qy, qz]) = (p0.lerp(p1, t), wxyz(q0.lerp(q1, t)));
+        [p.x, p.y, p.z, qw, qx, qy, qz]
     }
 
     /// Scripted step `k` of every environment of `s`: the step's targets go to `s.ik_goal`; then the
