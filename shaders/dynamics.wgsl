@@ -20,13 +20,8 @@
 // | 9       | qvel_smooth | (n_env, nv)     | the new velocity without constraints (out)    | rad/s, m/s |
 // | 10      | qld         | (n_env, nv, nv) | Cholesky factor of M + h(D + Kv), lower (out) |            |
 
-//!include shared/tree.wgsl
-//!include shared/linalg.wgsl
+//!include shared/joint_space.wgsl
 
-@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
-@group(0) @binding(3) var<storage, read_write> opt: Opt;
-@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
-@group(0) @binding(5) var<storage, read_write> qvel: array<f32>;
 @group(0) @binding(6) var<storage, read_write> ctrl: array<f32>;
 @group(0) @binding(7) var<storage, read_write> qm: array<f32>;
 @group(0) @binding(8) var<storage, read_write> qfrc_bias: array<f32>;

@@ -6,27 +6,21 @@
 // |---------|--------|---------------|-------------------------------------------|---------|
 // | 0       | dims   | Dims          | n_env, n_body, nq, nv, body = hand        |         |
 // | 1       | bodies | (n_body) Body | the model                                 |         |
-// | 2       | opt    | IkOpt         | damping, action_scale, gripper, fingers   |         |
+// | 2       | opt    | IkOpt         | damping, action_scale, gripper, fingers (bound by shared/dls.wgsl) |  |
 // | 3       | qpos   | (n_env, nq)   | joint positions (in)                      | rad, m  |
 // | 4       | action | (n_env, 6)    | policy output, scaled by action_scale     | 1       |
 // | 5       | ctrl   | (n_env, nv)   | PD targets (out)                          | rad, m  |
 
 //!include shared/dls.wgsl
 
-@group(0) @binding(2) var<storage, read_write> opt: IkOpt;
-@group(0) @binding(3) var<storage, read_write> qpos: array<f32>;
 @group(0) @binding(4) var<storage, read_write> action: array<f32>;
 @group(0) @binding(5) var<storage, read_write> ctrl: array<f32>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let env = gid.x;
-    if env >= dims.n_env || dims.body >= n_body() {
+    if !ik_begin(env) {
         return;
-    }
-    let nv = n_dof();
-    for (var i = 0u; i < nv; i++) {
-        q[i] = qpos[env * dims.nq + i];
     }
     tree_fk();
     tree_jacobian(dims.body, xp[dims.body]);
@@ -35,7 +29,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         dx[a] = action[env * 6u + a] * opt.action_scale;
     }
     dls(dx, opt.damping);
-    for (var i = 0u; i < nv; i++) {
+    for (var i = 0u; i < n_dof(); i++) {
         var t = q[i] + dq[i];
         if i == opt.finger0 || i == opt.finger1 {
             t = opt.gripper;

@@ -7,9 +7,9 @@
 // |---------|-----------|---------------|------------------------------------------|----------|
 // | 0       | dims      | Dims          | n_env, n_body, nq, nv, body = hand       |          |
 // | 1       | bodies    | (n_body) Body | the model                                |          |
-// | 2       | dofs      | (nv) Dof      | joint ranges                             |          |
-// | 3       | opt       | IkOpt         | damping, max_iter, pos_tol, rot_tol      |          |
-// | 4       | qpos      | (n_env, nq)   | start configuration (in)                 | rad, m   |
+// | 2       | opt       | IkOpt         | damping, max_iter, pos_tol, rot_tol      |          |
+// | 3       | qpos      | (n_env, nq)   | start configuration (in)                 | rad, m   |
+// | 4       | dofs      | (nv) Dof      | joint ranges                             |          |
 // | 5       | goal      | (n_env, 7)    | hand position + quaternion (in)          | m, wxyz  |
 // | 6       | solution  | (n_env, nq)   | joint positions reached (out)            | rad, m   |
 // | 7       | converged | (n_env)       | 1 if within tolerance, else 0 (out)      |          |
@@ -17,9 +17,7 @@
 
 //!include shared/dls.wgsl
 
-@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
-@group(0) @binding(3) var<storage, read_write> opt: IkOpt;
-@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
+@group(0) @binding(4) var<storage, read_write> dofs: array<Dof>;
 @group(0) @binding(5) var<storage, read_write> goal: array<f32>;
 @group(0) @binding(6) var<storage, read_write> solution: array<f32>;
 @group(0) @binding(7) var<storage, read_write> converged: array<f32>;
@@ -50,13 +48,10 @@ fn clamp_len(v: vec3<f32>, m: f32) -> vec3<f32> {
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let env = gid.x;
-    if env >= dims.n_env || dims.body >= n_body() {
+    if !ik_begin(env) {
         return;
     }
     let nv = n_dof();
-    for (var i = 0u; i < nv; i++) {
-        q[i] = qpos[env * dims.nq + i];
-    }
     let o = env * 7u;
     let tp = vec3<f32>(goal[o], goal[o + 1u], goal[o + 2u]);
     let tq = quat_normalize(vec4<f32>(goal[o + 3u], goal[o + 4u], goal[o + 5u], goal[o + 6u]));

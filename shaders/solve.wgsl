@@ -33,13 +33,8 @@
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
 // | 13      | efc         | (n_env, nv + 3 MAX_CON, 2, nv + 6) | scratch: rows' J, M^-1 J^T     |            |
 
-//!include shared/tree.wgsl
-//!include shared/linalg.wgsl
+//!include shared/joint_space.wgsl
 
-@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
-@group(0) @binding(3) var<storage, read_write> opt: Opt;
-@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
-@group(0) @binding(5) var<storage, read_write> qvel: array<f32>;
 @group(0) @binding(6) var<storage, read_write> qvel_smooth: array<f32>;
 @group(0) @binding(7) var<storage, read_write> qld: array<f32>;
 @group(0) @binding(8) var<storage, read_write> boxes: array<FreeBox>;
@@ -274,11 +269,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if env >= dims.n_env {
         return;
     }
+    let h = opt.timestep;
     let nv = n_dof();
     efc_width = nv + 6u;
     efc_base = env * (nv + 3u * MAX_CON) * 2u * efc_width;
     nvt = nv + select(0u, 6u, boxes[env].free != 0u);
-    let h = opt.timestep;
     for (var i = 0u; i < nv; i++) {
         q[i] = qpos[env * dims.nq + i];
         vel[i] = qvel_smooth[env * dims.nv + i];

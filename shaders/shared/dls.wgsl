@@ -1,8 +1,12 @@
 // Damped least squares on the hand Jacobian in jlin/jang: dq = J^T (J J^T + lambda^2 I)^-1 dx.
-// CPU twin: src/cpu/ik.rs (dls).
+// CPU twin: src/cpu/ik.rs (dls). The IK kernels that include it bind, after tree.wgsl's dims (0) and
+// bodies (1), their options at 2 and the joint positions they start from at 3.
 
 //!include shared/tree.wgsl
 //!include shared/linalg.wgsl
+
+@group(0) @binding(2) var<storage, read_write> opt: IkOpt;
+@group(0) @binding(3) var<storage, read_write> qpos: array<f32>;
 
 var<private> dq: array<f32, MAX_DOF>;
 
@@ -41,4 +45,16 @@ fn dls(dx: array<f32, 6>, lambda: f32) {
     for (var i = 0u; i < nv; i++) {
         dq[i] = dot(jlin[i], yl) + dot(jang[i], ya);
     }
+}
+
+// An IK kernel's start: false for a thread past the last environment (or a hand the model lacks),
+// else true with this environment's joint positions in q.
+fn ik_begin(env: u32) -> bool {
+    if env >= dims.n_env || dims.body >= n_body() {
+        return false;
+    }
+    for (var i = 0u; i < n_dof(); i++) {
+        q[i] = qpos[env * dims.nq + i];
+    }
+    return true;
 }

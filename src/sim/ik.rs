@@ -24,7 +24,7 @@ impl Sim {
         self.gpu.launch(
             "ik_solve",
             s.n_env as u32,
-            &[&s.dims_hand, &self.bodies, &self.dofs, opt, &s.qpos, &s.ik_goal, &s.ik_solution, &s.ik_converged, &s.ctrl],
+            &[&s.dims_hand, &self.bodies, opt, &s.qpos, &self.dofs, &s.ik_goal, &s.ik_solution, &s.ik_converged, &s.ctrl],
         );
     }
 }
