@@ -19,6 +19,7 @@
 // | 8       | qfrc_bias   | (n_env, nv)     | bias forces at the input state (out)          | N m, N     |
 // | 9       | qvel_smooth | (n_env, nv)     | the new velocity without constraints (out)    | rad/s, m/s |
 // | 10      | qld         | (n_env, nv, nv) | Cholesky factor of M + h(D + Kv), lower (out) |            |
+// Bindings 0 to 5 are declared by the includes (shared/tree.wgsl, shared/joint_space.wgsl).
 
 //!include shared/joint_space.wgsl
 

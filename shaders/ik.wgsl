@@ -6,10 +6,11 @@
 // |---------|--------|---------------|-------------------------------------------|---------|
 // | 0       | dims   | Dims          | n_env, n_body, nq, nv, body = hand        |         |
 // | 1       | bodies | (n_body) Body | the model                                 |         |
-// | 2       | opt    | IkOpt         | damping, action_scale, gripper, fingers (bound by shared/dls.wgsl) |  |
+// | 2       | opt    | IkOpt         | damping, action_scale, gripper, fingers   |         |
 // | 3       | qpos   | (n_env, nq)   | joint positions (in)                      | rad, m  |
 // | 4       | action | (n_env, 6)    | policy output, scaled by action_scale     | 1       |
 // | 5       | ctrl   | (n_env, nv)   | PD targets (out)                          | rad, m  |
+// Bindings 0 to 3 are declared by the includes (shared/tree.wgsl, shared/dls.wgsl).
 
 //!include shared/dls.wgsl
 

@@ -14,6 +14,7 @@
 // | 6       | solution  | (n_env, nq)   | joint positions reached (out)            | rad, m   |
 // | 7       | converged | (n_env)       | 1 if within tolerance, else 0 (out)      |          |
 // | 8       | ctrl      | (n_env, nv)   | PD targets: the solution, fingers at opt.gripper (out) | rad, m |
+// Bindings 0 to 3 are declared by the includes (shared/tree.wgsl, shared/dls.wgsl).
 
 //!include shared/dls.wgsl
 

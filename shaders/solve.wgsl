@@ -32,6 +32,7 @@
 // | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
 // | 13      | efc         | (n_env, nv + 3 MAX_CON, 2, nv + 6) | scratch: rows' J, M^-1 J^T     |            |
+// Bindings 0 to 5 are declared by the includes (shared/tree.wgsl, shared/joint_space.wgsl).
 
 //!include shared/joint_space.wgsl
 
