@@ -5,6 +5,7 @@ mod eval;
 mod info;
 mod progress;
 mod render;
+pub mod soak;
 mod trace;
 mod train;
 
@@ -41,6 +42,8 @@ pub enum Command {
     /// Evaluate a trained policy: its episode, then the scripted grasp-and-lift; success rate,
     /// eval.json and (--record) MP4 videos in the log folder.
     Eval(eval::Args),
+    /// Step the grasp task under random (optionally huge) actions and count what went non-finite.
+    Soak(soak::Args),
     /// Show the configuration in effect.
     Config(ConfigArgs),
 }
@@ -70,6 +73,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Render(args) => render::run(&cfg, args),
         Command::Train(args) => train::run(&cfg, args),
         Command::Eval(args) => eval::run(&cfg, args),
+        Command::Soak(args) => soak::run(&cfg, args),
         Command::Config(_) => print_config(&cfg, cli.config.is_some()),
     });
     match result {
