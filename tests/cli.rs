@@ -269,3 +269,31 @@ fn ctrl_c_during_training_saves_a_checkpoint() {
     let saved = std::fs::read_dir(logs.join("grasp_rl")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with("model_")).count();
     assert_eq!(saved, 1, "one checkpoint, at the interrupted iteration");
 }
+
+/// Every scalar but the wall-clock ones (Perf/) of a run's event files, with its bits.
+fn scalars(dir: &std::path::Path) -> Vec<(String, i64, u32)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()) {
+        if e.file_name().unwrap().to_string_lossy().starts_with("events.out.tfevents.") {
+            let all = grasp_gpu::rl::tensorboard::read_scalars(&e).unwrap();
+            out.extend(all.into_iter().filter(|(tag, ..)| !tag.starts_with("Perf/")).map(|(tag, step, v)| (tag, step, v.to_bits())));
+        }
+    }
+    out
+}
+
+#[test]
+fn train_with_one_seed_repeats_its_scalars_bit_for_bit() {
+    let cfg = small_train_config("determinism", "[16]");
+    let run = |name: &str, seed: &str| {
+        let logs = tmp(name);
+        let _ = std::fs::remove_dir_all(&logs);
+        let o = train(&cfg, &logs, &["--max-iterations", "3", "--seed", seed]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        scalars(&logs.join("grasp_rl"))
+    };
+    let (a, b, other) = (run("det-a", "7"), run("det-b", "7"), run("det-c", "8"));
+    assert!(a.iter().any(|(tag, step, _)| tag == "Loss/value_function" && *step == 3), "{a:?}");
+    assert_eq!(a, b, "the same seed, configuration and device");
+    assert_ne!(a, other, "another seed, another run");
+}
