@@ -20,7 +20,7 @@ fn physics(c: &mut Criterion) {
     g.sample_size(10);
     for n in [256, 1024, 2048, 8192] {
         let (qpos, ctrl) = inputs(n);
-        let state = sim.state(n);
+        let state = sim.state(n).unwrap();
         state.set_qpos(sim.gpu, &qpos);
         state.set_ctrl(sim.gpu, &ctrl);
         g.throughput(Throughput::Elements(n as u64));

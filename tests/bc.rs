@@ -112,5 +112,9 @@ fn train_bc_rejects_bad_input_with_exit_2_and_writes_nothing() {
     check(train_bc(&bad("mini_batches = 0"), &logs, &[]), "0 mini-batches", "at least 1");
     check(train_bc(&bad("mini_batches = 20"), &logs, &[]), "a buffer smaller than a mini-batch", "fewer than bc.mini_batches");
     check(train_bc(&cfg, &logs, &["--save-interval", "0"]), "--save-interval 0", "at least 1");
+    // a buffer no machine holds (2 x 10^9 samples of 49 KB) is refused before it is allocated
+    let huge = logs.with_extension("huge.toml");
+    std::fs::write(&huge, SMALL.replace("buffer_steps = 6", "buffer_steps = 1000000000")).unwrap();
+    check(train_bc(&huge, &logs, &[]), "a buffer larger than memory", "lower bc.buffer_steps or -B");
     check(bin().args(["eval", "--stage", "bc", "--logs"]).arg(&logs).output().unwrap(), "eval without a student", "no log folder");
 }

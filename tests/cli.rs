@@ -297,3 +297,15 @@ fn train_with_one_seed_repeats_its_scalars_bit_for_bit() {
     assert_eq!(a, b, "the same seed, configuration and device");
     assert_ne!(a, other, "another seed, another run");
 }
+
+#[test]
+fn more_environments_than_the_device_holds_is_bad_input() {
+    // Refused before anything is allocated (they aborted or hung before) or written.
+    let work = tmp("huge");
+    std::fs::create_dir_all(&work).unwrap();
+    for args in [&["soak", "--envs", "4000000000"][..], &["render", "--envs", "100000000"], &["bench", "env", "--envs", "100000000"], &["train", "--stage", "rl", "-B", "100000000"]] {
+        let o = bin().args(args).current_dir(&work).output().unwrap();
+        common::rejected(&o, &format!("{args:?}"), "environments: ");
+    }
+    assert_eq!(std::fs::read_dir(&work).unwrap().count(), 0, "nothing written");
+}

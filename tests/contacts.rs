@@ -22,7 +22,7 @@ const AWAY: f32 = 1.5;
 /// A state whose arm holds its home pose and whose boxes start at `pose` (n, 7) with `vel` (n, 6).
 fn boxes(sim: &Sim, cfg: &Config, pose: &[f32], vel: &[f32]) -> State {
     let n = pose.len() / 7;
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     let home = cfg.control.default_qpos.repeat(n);
     s.set_qpos(sim.gpu, &home);
     s.set_ctrl(sim.gpu, &home);
@@ -73,7 +73,7 @@ fn touching(sim: &Sim, n: usize, seed: u64) -> cpu::physics::Physics {
 }
 
 fn upload(sim: &Sim, p: &cpu::physics::Physics) -> State {
-    let s = sim.state(p.boxes.len());
+    let s = sim.state(p.boxes.len()).unwrap();
     s.set_qpos(sim.gpu, &p.qpos);
     s.set_qvel(sim.gpu, &p.qvel);
     s.set_ctrl(sim.gpu, &p.ctrl);
@@ -408,7 +408,7 @@ fn a_squeezed_box_hangs_still() {
     let sim = Sim::new(&cfg).unwrap();
     let (gpu, m) = (sim.gpu, &sim.model);
     let n = 8;
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     let hand: Vec<f32> = (0..n).flat_map(|i| [0.35 + 0.03 * i as f32, -0.1 + 0.03 * i as f32, 0.4].into_iter().chain(down(0.1 * i as f32 - 0.4))).collect();
     s.set_qpos(gpu, &cfg.control.default_qpos.repeat(n));
     gpu.write(&s.ik_goal, &hand);

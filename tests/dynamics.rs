@@ -53,7 +53,7 @@ fn mass_matrix_and_bias_forces_match_mujoco() {
     let g = golden();
     let sim = sim();
     let (n, nv) = (g.mass.len(), sim.model.nv);
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &g.mass.iter().flat_map(|c| c.qpos.clone()).collect::<Vec<_>>());
     s.set_qvel(sim.gpu, &g.mass.iter().flat_map(|c| c.qvel.clone()).collect::<Vec<_>>());
     sim.gpu.write(&s.qm, &vec![f32::NAN; n * nv * nv]);
@@ -89,7 +89,7 @@ fn gpu_smooth_dynamics_match_cpu_twin_on_random_states() {
     let m = &sim.model;
     let (n, nv) = (2048, m.nv);
     let (qpos, qvel, ctrl) = random_batch(&sim, n, 11);
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &qpos);
     s.set_qvel(sim.gpu, &qvel);
     s.set_ctrl(sim.gpu, &ctrl);
@@ -125,7 +125,7 @@ fn pd_trajectories_match_mujoco_for_one_second() {
     let m = &sim.model;
     let (n, nq) = (g.trajectories.len(), m.nq);
     assert!(n >= 20);
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &g.trajectories.iter().flat_map(|t| t.qpos0.clone()).collect::<Vec<_>>());
     s.set_ctrl(sim.gpu, &g.trajectories.iter().flat_map(|t| t.ctrl.clone()).collect::<Vec<_>>());
     sim.forward(&s);
@@ -171,7 +171,7 @@ fn joint_limits_stop_the_arm_and_recover_violations() {
         qpos.extend(a);
         qpos.extend(b);
     }
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &qpos);
     s.set_qvel(sim.gpu, &qvel);
     s.set_ctrl(sim.gpu, &qpos);

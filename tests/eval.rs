@@ -62,7 +62,7 @@ fn the_scripted_pick_lifts_boxes_from_a_reached_grasp_pose() {
         .collect();
     let depth = common::fingertip_depth(m);
     let hand: Vec<f32> = boxes.iter().flat_map(|b| [b[0], b[1], sim.free_box.half[2] + depth, b[3], b[4], b[5], b[6]]).collect();
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(gpu, &cfg.control.default_qpos.repeat(n));
     gpu.write(&s.ik_goal, &hand);
     for _ in 0..3 {

@@ -36,7 +36,7 @@ fn action_step_matches_cpu_twin() {
     let mut rng = Rng(5);
     let qpos = random_qpos(m, n, 21);
     let action: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &qpos);
     sim.gpu.write(&s.ctrl, &vec![f32::NAN; n * m.nv]);
     sim.ik_step(&s, &sim.gpu.upload(&action));
@@ -54,7 +54,7 @@ fn action_step_moves_the_hand_as_asked_and_opens_the_gripper() {
     let sim = sim();
     // +x, then a rotation about world z, from the default pose
     let actions = [[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]];
-    let s = sim.state(2);
+    let s = sim.state(2).unwrap();
     let mut start = home();
     start[7] = 0.01;
     start[8] = 0.01;
@@ -85,7 +85,7 @@ fn solve_random_poses(sim: &Sim, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
             [p[0], p[1], p[2], r[0], r[1], r[2], r[3]]
         })
         .collect();
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &home().repeat(n));
     sim.gpu.write(&s.ik_goal, &goal);
     sim.gpu.write(&s.ik_solution, &vec![f32::NAN; n * m.nq]);
@@ -155,7 +155,7 @@ fn scripted_reach_follows_a_descent_close_and_lift() {
     // Per environment: a place over the reset area and a yaw; the hand starts 0.15 m above it.
     let spots: Vec<([f32; 3], f32)> = (0..n).map(|_| ([rng.uniform(0.3, 0.6), rng.uniform(-0.2, 0.2), 0.3], rng.uniform(-0.7, 0.7))).collect();
     let goal_at = |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], p[2] + dz].into_iter().chain(down(*yaw))).collect() };
-    let s = sim.state(n);
+    let s = sim.state(n).unwrap();
     s.set_qpos(gpu, &home().repeat(n));
     gpu.write(&s.ik_goal, &goal_at(0.0));
     sim.reach(&s, false);

@@ -21,7 +21,7 @@ fn cpu_xpos(sim: &Sim, qpos: &[f32]) -> Vec<f32> {
 fn burn_tensor_aliases_the_buffer_a_kernel_writes() {
     let sim = Sim::from_model(model(), &Config::default()).unwrap();
     let n = 256;
-    let state = sim.state(n);
+    let state = sim.state(n).unwrap();
     // The tensor is made before the kernel runs: if Burn held a copy, it would never see the output.
     let xpos: Tensor<3> = state.xpos_tensor(sim.gpu);
     assert_eq!(xpos.device(), sim.gpu.device);
@@ -49,7 +49,7 @@ fn kernel_reads_a_burn_tensor_in_place() {
     let qpos_t = t(&base) * 0.75 + t(&mid) * 0.25;
     let qpos_host = qpos_t.clone().into_data().try_to_vec::<f32>().unwrap();
 
-    let mut state = sim.state(n);
+    let mut state = sim.state(n).unwrap();
     state.qpos = sim.gpu.handle(qpos_t);
     sim.forward(&state);
     let got = sim.gpu.read::<f32>(&state.xpos).unwrap();

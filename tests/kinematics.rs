@@ -22,7 +22,7 @@ fn gpu_matches_cpu_twin_on_4096_random_configurations() {
     let m = &sim.model;
     let n = 4096;
     let qpos = random_qpos(m, n, 7);
-    let state = sim.state(n);
+    let state = sim.state(n).unwrap();
     state.set_qpos(sim.gpu, &qpos);
     poison(&sim, &state);
     sim.forward(&state);
@@ -69,7 +69,7 @@ fn gpu_kinematics_match_mujoco_goldens() {
     let n = golden.cases.len();
     assert!(n >= 32, "golden file too small");
     let qpos: Vec<f32> = golden.cases.iter().flat_map(|c| c.qpos.iter().copied()).collect();
-    let state = sim.state(n);
+    let state = sim.state(n).unwrap();
     state.set_qpos(sim.gpu, &qpos);
     poison(&sim, &state);
     sim.forward(&state);

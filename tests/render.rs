@@ -20,7 +20,7 @@ struct Scene {
 fn scene(n: usize) -> Scene {
     let cfg = Config::default();
     let sim = Sim::new(&cfg).unwrap();
-    let state = sim.state(n);
+    let state = sim.state(n).unwrap();
     let renderer = Renderer::new(&sim, &cfg).unwrap();
     Scene { sim, state, renderer, cfg }
 }

@@ -237,7 +237,7 @@ fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     // The home pose, each environment driven towards its own nearby target.
     let qpos = cfg.control.default_qpos.repeat(n);
     let ctrl = bench_targets(&qpos);
-    let state = sim.state(n);
+    let state = sim.state(n)?;
     state.set_qpos(sim.gpu, &qpos);
     state.set_ctrl(sim.gpu, &ctrl);
     let seconds = timed(sim.gpu, args.warmup, args.steps, || sim.step(&state))?;

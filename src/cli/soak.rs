@@ -44,9 +44,7 @@ pub fn nonfinite<const D: usize>(x: Tensor<D>) -> Tensor<1, Int> {
 
 /// This process's resident memory (MiB), where /proc tells it.
 fn rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kib: f64 = status.lines().find_map(|l| l.strip_prefix("VmRSS:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
-    Some(kib / 1024.0)
+    super::proc_kib("/proc/self/status", "VmRSS").map(|k| k as f64 / 1024.0)
 }
 
 pub fn run(base: &Config, args: &Args) -> Result<()> {

@@ -78,7 +78,7 @@ fn trace(sim: &Sim, task: &TaskConfig, envs: &[EnvIn]) -> Result<Value> {
     let m = &sim.model;
     let (nb, nq, nv) = (m.n_body(), m.nq, m.nv);
     let cat = |f: &dyn Fn(&EnvIn) -> &[f32]| envs.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
-    let state = sim.state(envs.len());
+    let state = sim.state(envs.len())?;
     state.set_qpos(sim.gpu, &cat(&|e| &e.qpos));
     state.set_qvel(sim.gpu, &cat(&|e| &e.qvel));
     let pose: Vec<f32> = envs.iter().flat_map(|e| e.box_pos.into_iter().chain(e.box_quat)).collect();

@@ -5,10 +5,10 @@
 use super::InputError;
 use super::progress::Progress;
 use crate::config::{Config, PpoConfig};
-use crate::rl::bc::Bc;
+use crate::rl::bc::{Bc, Buffer};
 use crate::rl::checkpoint;
 use crate::rl::distill::Distiller;
-use crate::rl::env::VecEnv;
+use crate::rl::env::{VecEnv, VisionEnv};
 use crate::rl::ppo::Ppo;
 use crate::rl::runner::Runner;
 use crate::task::grasp::GraspEnv;
@@ -200,6 +200,18 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
     nn.seed(cfg.task.seed as u64);
     let (num_obs, num_actions) = (env.obs_groups()[0].1, env.num_actions());
     let teacher = checkpoint::load_teacher(&teacher_path, &teacher_cfg, num_obs, num_actions, &nn).map_err(InputError::wrap)?.actor;
+    // The buffer is allocated whole: refuse one the networks' device cannot hold before trying.
+    let (need, images) = Buffer::size(b.buffer_steps * b.num_envs, env.image_shape(), &nn);
+    let (room, what) = if on_cpu {
+        (super::proc_kib("/proc/meminfo", "MemAvailable").map_or(u64::MAX, |k| k * 1024), "the memory this machine has available")
+    } else {
+        (gpu.limits.max_buffer_size, "this GPU's largest buffer")
+    };
+    if (if on_cpu { need } else { images }) > room {
+        let gib = |x: u64| x as f64 / (1u64 << 30) as f64;
+        let msg = format!("the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B", b.buffer_steps * b.num_envs, gib(need), gib(room));
+        return Err(InputError::wrap(anyhow::anyhow!(msg)));
+    }
     let bc = Bc::new(b, &nn);
     let mut d = Distiller::new(env, bc, teacher, dir.clone(), gpu.device.clone(), cfg.task.seed as u64)?;
     if args.resume {

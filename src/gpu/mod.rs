@@ -2,7 +2,7 @@
 //! device, so buffers our WGSL kernels write are Burn tensors without a copy, and the reverse.
 
 mod buffer;
-mod kernel;
+pub(crate) mod kernel;
 pub mod shaders;
 
 pub use kernel::WORKGROUP;

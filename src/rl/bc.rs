@@ -126,8 +126,23 @@ impl Buffer {
     /// Room for `capacity` samples of images (channels, height, width).
     pub fn new(capacity: usize, image: [usize; 3], dev: &Device) -> Self {
         let z = |w: usize| Tensor::<2>::zeros([capacity, w], dev);
-        let dtype = if dev.supports_dtype(DType::F16) { DType::F16 } else { DType::F32 };
+        let dtype = Self::image_dtype(dev);
         Self { image, capacity, len: 0, next: 0, dtype, images: z(image.iter().product()).cast(dtype), hand: z(7), box_pose: z(7), teacher: z(6) }
+    }
+
+    fn image_dtype(dev: &Device) -> DType {
+        if dev.supports_dtype(DType::F16) { DType::F16 } else { DType::F32 }
+    }
+
+    /// Bytes a buffer of `capacity` samples of `image` would hold on `dev`, and those of its images
+    /// tensor alone (one allocation).
+    pub fn size(capacity: usize, image: [usize; 3], dev: &Device) -> (u64, u64) {
+        Self::size_of(capacity, image, Self::image_dtype(dev))
+    }
+
+    fn size_of(capacity: usize, image: [usize; 3], dtype: DType) -> (u64, u64) {
+        let images = capacity as u64 * (dtype.size() * image.iter().product::<usize>()) as u64;
+        (images + capacity as u64 * 4 * (7 + 7 + 6), images)
     }
 
     /// Samples held (at most the capacity).
@@ -140,8 +155,8 @@ impl Buffer {
     }
 
     /// Bytes the buffer's tensors hold.
-    pub fn bytes(&self) -> usize {
-        self.capacity * (self.dtype.size() * self.image.iter().product::<usize>() + 4 * (7 + 7 + 6))
+    pub fn bytes(&self) -> u64 {
+        Self::size_of(self.capacity, self.image, self.dtype).0
     }
 
     /// Appends one step of every environment (n rows each, n <= capacity), over the oldest samples

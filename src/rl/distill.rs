@@ -121,7 +121,7 @@ impl<E: VisionEnv> Distiller<E> {
     }
 
     /// Bytes the experience buffer holds.
-    pub fn buffer_bytes(&self) -> usize {
+    pub fn buffer_bytes(&self) -> u64 {
         self.buffer.bytes()
     }
 

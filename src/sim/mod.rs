@@ -79,8 +79,15 @@ impl Sim {
         })
     }
 
-    /// A state for `n_env` environments, at qpos = 0 until set.
-    pub fn state(&self, n_env: usize) -> State {
-        State::new(self.gpu, &self.model, self.free_box, n_env)
+    /// A state for `n_env` environments, at qpos = 0 until set; more than the device holds is bad
+    /// input, refused before anything is allocated.
+    pub fn state(&self, n_env: usize) -> Result<State> {
+        let max = State::max_envs(self.gpu, &self.model);
+        if !(1..=max).contains(&n_env) {
+            let l = &self.gpu.limits;
+            let msg = format!("{n_env} environments: {} holds 1 to {max} (its largest buffer binding is {} bytes)", self.gpu.adapter.name, l.max_storage_buffer_binding_size);
+            return Err(crate::config::InputError::wrap(anyhow::anyhow!(msg)));
+        }
+        Ok(State::new(self.gpu, &self.model, self.free_box, n_env))
     }
 }

@@ -67,7 +67,21 @@ pub struct Frame {
     pub hand_jacobian: Vec<f32>,
 }
 
+/// Floats of one environment's solver scratch (efc), its largest buffer.
+fn efc_len(nv: usize) -> usize {
+    (nv + 3 * MAX_CON) * 2 * (nv + 6)
+}
+
 impl State {
+    /// The most environments one state holds on `gpu`: every buffer within the device's largest
+    /// binding, every dispatch within one grid dimension.
+    pub(super) fn max_envs(gpu: &Gpu, model: &Model) -> usize {
+        let l = &gpu.limits;
+        let binding = (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
+        let largest = (efc_len(model.nv) * 4).max(MAX_CON * std::mem::size_of::<Contact>()) as u64;
+        ((binding / largest) as usize).min(l.max_compute_workgroups_per_dimension as usize * crate::gpu::kernel::WORKGROUP as usize)
+    }
+
     pub(super) fn new(gpu: &Gpu, model: &Model, free_box: FreeBox, n_env: usize) -> Self {
         let (nb, nq, nv) = (model.n_body(), model.nq, model.nv);
         let dims = Dims { n_env: n_env as u32, n_body: nb as u32, nq: nq as u32, nv: nv as u32, body: 0, pad0: 0, pad1: 0, pad2: 0 };
@@ -86,7 +100,7 @@ impl State {
             qld: zeros(n_env * nv * nv),
             contacts: gpu.upload(&vec![Contact::zeroed(); n_env * MAX_CON]),
             ncon: gpu.upload(&vec![0u32; n_env]),
-            efc: zeros(n_env * (nv + 3 * MAX_CON) * 2 * (nv + 6)),
+            efc: zeros(n_env * efc_len(nv)),
             ik_goal: zeros(n_env * 7),
             ik_solution: zeros(n_env * nq),
             ik_converged: zeros(n_env),

@@ -67,7 +67,7 @@ impl GraspEnv {
         };
         let gpu = sim.gpu;
         let zeros = |len: usize| gpu.upload(&vec![0f32; len]);
-        let state = sim.state(n_env);
+        let state = sim.state(n_env)?;
         Ok(Self {
             opts: [MODE_STEP, MODE_RESET, MODE_RESET_SPREAD].map(|mode| gpu.upload(&[TaskOpt { mode, ..opt }])),
             home: gpu.upload(&cfg.control.default_qpos),
