@@ -12,7 +12,12 @@ pub struct InputError(pub String);
 
 impl InputError {
     pub fn wrap(e: anyhow::Error) -> anyhow::Error {
-        anyhow::Error::new(InputError(format!("{e:#}")))
+        Self::msg(format!("{e:#}"))
+    }
+
+    /// Bad input that `msg` describes.
+    pub fn msg(msg: impl std::fmt::Display) -> anyhow::Error {
+        anyhow::Error::new(InputError(msg.to_string()))
     }
 }
 
@@ -500,6 +505,18 @@ impl Config {
 
     /// Values no simulation can run with.
     pub fn check(&self) -> Result<()> {
+        // No number anywhere may be NaN or infinite (TOML has literals for both).
+        fn non_finite(v: &toml::Value, key: &str) -> Option<String> {
+            match v {
+                toml::Value::Float(x) if !x.is_finite() => Some(format!("{key} = {x}")),
+                toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| non_finite(x, &format!("{key}[{i}]"))),
+                toml::Value::Table(t) => t.iter().find_map(|(k, x)| non_finite(x, &if key.is_empty() { k.clone() } else { format!("{key}.{k}") })),
+                _ => None,
+            }
+        }
+        if let Some(bad) = non_finite(&toml::Value::try_from(self)?, "") {
+            bail!("{bad}: every number must be finite");
+        }
         let s = &self.sim;
         if !(s.dt > 0.0 && s.dt.is_finite()) || s.substeps == 0 {
             bail!("sim.dt must be > 0 and sim.substeps >= 1 (got {} and {})", s.dt, s.substeps);
@@ -632,6 +649,14 @@ mod tests {
         let text = c.to_toml();
         assert_eq!(Config::from_toml(&text).unwrap(), c);
         assert!(text.contains("friction = 0.7\n") && text.contains("dt = 0.01\n"), "{text}");
+    }
+
+    #[test]
+    fn non_finite_numbers_are_errors() {
+        for (text, key) in [("[sim]\nfriction = nan\n", "sim.friction"), ("[control]\nkp = [1.0, inf]\n", "control.kp[1]"), ("[[render.cameras]]\npos = [0.0, 0.0, -inf]\nlook_at = [1.0, 0.0, 0.0]\nfovy_deg = 60.0\nwidth = 8\nheight = 8\n", "render.cameras[0].pos[2]")] {
+            let err = format!("{:#}", Config::from_toml(text).unwrap_err());
+            assert!(err.contains(key) && err.contains("finite"), "{err}");
+        }
     }
 
     #[test]

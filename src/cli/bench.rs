@@ -20,7 +20,7 @@ use crate::rl::env::{VecEnv, VisionEnv};
 use crate::sim::Sim;
 use crate::task::grasp::GraspEnv;
 use burn::tensor::{Distribution, Tensor};
-use anyhow::{Result, bail};
+use anyhow::Result;
 use serde_json::json;
 use std::time::{Duration, Instant};
 
@@ -63,7 +63,7 @@ pub enum What {
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let n = args.envs.unwrap_or(if matches!(args.what, What::Bc) { cfg.bc.num_envs } else { 2048 });
     if n == 0 || args.steps == 0 {
-        bail!("--envs and --steps must be at least 1");
+        return Err(crate::config::InputError::msg("--envs and --steps must be at least 1"));
     }
     match args.what {
         What::Physics => physics(cfg, args, n),
@@ -160,7 +160,7 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     use burn::module::Module;
     use crate::rl::nets::ActorCritic;
     if args.batch == 0 {
-        bail!("--batch must be at least 1");
+        return Err(crate::config::InputError::msg("--batch must be at least 1"));
     }
     let mut env = crate::task::stereo::StereoGrasp::new(cfg, n)?;
     let gpu = env.env.sim.gpu;

@@ -126,7 +126,7 @@ struct Inputs {
 }
 
 fn input(msg: String) -> anyhow::Error {
-    InputError::wrap(anyhow::anyhow!(msg))
+    InputError::msg(msg)
 }
 
 fn inputs(base: &Config, args: &Args) -> Result<Inputs> {

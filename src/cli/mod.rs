@@ -6,7 +6,7 @@ mod info;
 mod progress;
 mod render;
 pub mod soak;
-mod trace;
+pub mod trace;
 mod train;
 
 pub use crate::config::InputError;

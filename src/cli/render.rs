@@ -6,7 +6,7 @@
 use crate::config::Config;
 use crate::render::{Renderer, image::write_png};
 use crate::task::grasp::GraspEnv;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -42,7 +42,7 @@ pub(super) fn reset_scene(cfg: &Config, n: usize) -> Result<(GraspEnv, Renderer)
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     if args.envs == 0 || args.scale == 0 || args.scale > 64 {
-        bail!("--envs must be at least 1 and --scale in 1..=64");
+        return Err(crate::config::InputError::msg("--envs must be at least 1 and --scale in 1..=64"));
     }
     let (env, renderer) = reset_scene(cfg, args.envs)?;
     let (student, scene) = (renderer.student(args.envs)?, renderer.scene(args.envs)?);

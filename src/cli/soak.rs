@@ -50,7 +50,7 @@ fn rss_mib() -> Option<f64> {
 pub fn run(base: &Config, args: &Args) -> Result<()> {
     let s = args.action_scale;
     if args.envs == 0 || args.steps == 0 || !(s.is_finite() && s > 0.0) {
-        return Err(InputError::wrap(anyhow::anyhow!("--envs and --steps must be at least 1, --action-scale finite and > 0 (got {s})")));
+        return Err(InputError::msg(format!("--envs and --steps must be at least 1, --action-scale finite and > 0 (got {s})")));
     }
     let mut cfg = base.clone();
     cfg.task.box_free = args.free_box;

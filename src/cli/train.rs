@@ -109,7 +109,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         }
     }
     if args.teacher.is_some() && args.stage == Stage::Rl {
-        return Err(InputError::wrap(anyhow::anyhow!("--teacher applies to --stage bc only")));
+        return Err(InputError::msg("--teacher applies to --stage bc only"));
     }
     if let Some(s) = args.seed {
         cfg.task.seed = s;
@@ -121,7 +121,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let dir = args.logs.join(format!("{}_{}", cfg.ppo.experiment, args.stage.name()));
     let existing = checkpoint::list(&dir, args.stage.checkpoints());
     if !existing.is_empty() && !args.resume {
-        return Err(InputError::wrap(anyhow::anyhow!(
+        return Err(InputError::msg(format!(
             "{} already holds checkpoints (newest {}): pass --resume to continue it, or -e NAME for a new run",
             dir.display(),
             existing.last().unwrap().1.display()
@@ -174,7 +174,7 @@ fn on_ctrl_c(stop: Arc<AtomicBool>) -> Result<()> {
 /// The teacher to distil and the PPO configuration that sizes it: --teacher, or the newest
 /// model_<iter>.ckpt of logs/<exp>_rl; the config.toml beside it where there is one, else `cfg`'s.
 fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) -> Result<(PathBuf, PpoConfig)> {
-    let input = |m: String| InputError::wrap(anyhow::anyhow!(m));
+    let input = |m: String| InputError::msg(m);
     let path = match teacher {
         Some(f) if f.is_file() => f.to_path_buf(),
         Some(f) => return Err(input(format!("teacher {} not found", f.display()))),
@@ -210,7 +210,7 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
     if (if on_cpu { need } else { images }) > room {
         let gib = |x: u64| x as f64 / (1u64 << 30) as f64;
         let msg = format!("the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B", b.buffer_steps * b.num_envs, gib(need), gib(room));
-        return Err(InputError::wrap(anyhow::anyhow!(msg)));
+        return Err(InputError::msg(msg));
     }
     let bc = Bc::new(b, &nn);
     let mut d = Distiller::new(env, bc, teacher, dir.clone(), gpu.device.clone(), cfg.task.seed as u64)?;

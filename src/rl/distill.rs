@@ -38,7 +38,7 @@ pub struct Header {
 }
 
 impl Header {
-    fn new(cfg: &BcConfig, image: [usize; 3], iteration: usize) -> Self {
+    pub fn new(cfg: &BcConfig, image: [usize; 3], iteration: usize) -> Self {
         Self {
             stage: "bc".into(),
             iteration,

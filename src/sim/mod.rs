@@ -86,7 +86,7 @@ impl Sim {
         if !(1..=max).contains(&n_env) {
             let l = &self.gpu.limits;
             let msg = format!("{n_env} environments: {} holds 1 to {max} (its largest buffer binding is {} bytes)", self.gpu.adapter.name, l.max_storage_buffer_binding_size);
-            return Err(crate::config::InputError::wrap(anyhow::anyhow!(msg)));
+            return Err(crate::config::InputError::msg(msg));
         }
         Ok(State::new(self.gpu, &self.model, self.free_box, n_env))
     }
