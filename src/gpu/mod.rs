@@ -83,6 +83,11 @@ impl Gpu {
         Ok(Gpu { device: burn::tensor::Device::from(wgpu_device), client: cube.client(), cube, adapter: info, limits })
     }
 
+    /// Bytes of device memory reserved by the device's allocator (our buffers and Burn's tensors).
+    pub fn memory_reserved(&self) -> u64 {
+        self.client.memory_report(cubecl::MemoryScope::Device).usage().bytes_reserved
+    }
+
     /// Waits until all GPU work submitted from this thread (ours and Burn's) has finished.
     pub fn sync(&self) -> Result<()> {
         cubecl::future::block_on(self.client.sync()).map_err(|e| anyhow::anyhow!("GPU error: {e:?}"))
