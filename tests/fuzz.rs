@@ -1,7 +1,8 @@
 //! Fuzzing every file the program reads: a valid config TOML, trace JSON, URDF, our checkpoints
 //! (teacher and student) and an rsl_rl `.pt`, mutated by proptest (lines dropped, numbers replaced
 //! by NaN, infinities, huge, negative or wrongly typed values, truncation, random bytes, flipped
-//! bits). Every case must end in a value or an error, never a panic; the readers' errors are what the
+//! bits). Every case must end in a value or an error, never a panic (and a changed checkpoint never
+//! loads: its checksum refuses it); the readers' errors are what the
 //! command line turns into exit code 2 and one line (tests/cli.rs, tests/bc.rs check that path).
 //! Command-line values get a table of bad ones per flag, run through the binary.
 
@@ -104,7 +105,9 @@ fn apply(text: &[u8], edits: &[Edit]) -> Vec<u8> {
 /// Runs `check` on `cases` mutations of `valid` (1 to 4 edits each); a panic fails the test with the
 /// shrunk case. Returns how many cases the reader rejected.
 fn fuzz(name: &str, valid: &[u8], cases: u32, check: impl Fn(&[u8]) -> bool) -> u32 {
-    let mut runner = TestRunner::new(Runner { cases, failure_persistence: None, ..Runner::default() });
+    // A fixed seed: the same cases in every run (CI included).
+    let rng = proptest::test_runner::TestRng::deterministic_rng(proptest::test_runner::RngAlgorithm::ChaCha);
+    let mut runner = TestRunner::new_with_rng(Runner { cases, failure_persistence: None, ..Runner::default() }, rng);
     let rejected = std::cell::Cell::new(0);
     let result = runner.run(&prop::collection::vec(edit(), 1..5), |edits| {
         let bytes = apply(valid, &edits);
@@ -169,14 +172,17 @@ fn mutated_teacher_checkpoints_load_or_give_an_error() {
     let (cfg, dev) = (small_ppo(), Device::flex());
     let valid = tmp("model_3.ckpt");
     checkpoint::save(&valid, &Ppo::new(&cfg, 14, 6, &dev, 1), 3, 14, 6).unwrap();
-    let path = tmp("model_4.ckpt");
-    let n = fuzz("teacher checkpoint", &std::fs::read(&valid).unwrap(), 400, |b| {
+    let (path, bytes) = (tmp("model_4.ckpt"), std::fs::read(&valid).unwrap());
+    // A file from before the checksum (the blocks alone) still loads.
+    std::fs::write(&path, &bytes[..bytes.len() - 4]).unwrap();
+    checkpoint::load_teacher(&path, &cfg, 14, 6, &dev).unwrap();
+    fuzz("teacher checkpoint", &bytes, 400, |b| {
         std::fs::write(&path, b).unwrap();
         let teacher = checkpoint::load_teacher(&path, &cfg, 14, 6, &dev).is_ok();
         let resume = checkpoint::load(&path, &mut Ppo::new(&cfg, 14, 6, &dev, 1), 14, 6).is_ok();
+        assert!(!(teacher || resume) || b == bytes, "a changed checkpoint loaded");
         teacher && resume
     });
-    assert!(n > 100);
 }
 
 #[test]
@@ -187,12 +193,13 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
     let valid = tmp("checkpoint_3.ckpt");
     let bc = grasp_gpu::rl::bc::Bc::new(&cfg, &dev);
     checkpoint::write(&valid, &distill::Header::new(&cfg, image, 3), bc.model.clone(), &bc.opt).unwrap();
-    let path = tmp("checkpoint_4.ckpt");
-    let n = fuzz("student checkpoint", &std::fs::read(&valid).unwrap(), 300, |b| {
+    let (path, bytes) = (tmp("checkpoint_4.ckpt"), std::fs::read(&valid).unwrap());
+    fuzz("student checkpoint", &bytes, 300, |b| {
         std::fs::write(&path, b).unwrap();
-        distill::read(&path, &cfg, image).and_then(|blocks| checkpoint::load_record(&path, Student::new(&cfg, &dev), blocks.model)).is_ok()
+        let ok = distill::read(&path, &cfg, image).and_then(|blocks| checkpoint::load_record(&path, Student::new(&cfg, &dev), blocks.model)).is_ok();
+        assert!(!ok || b == bytes, "a changed checkpoint loaded");
+        ok
     });
-    assert!(n > 100);
 }
 
 #[test]

@@ -4,7 +4,9 @@
 //! checkpoint_<iter>.ckpt (src/rl/distill.rs), in the same layout.
 //!
 //! Layout: b"GRASPCK1", then three length-prefixed (u64 little-endian) blocks: a JSON header, the
-//! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes).
+//! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes); then the
+//! CRC-32C (u32 little-endian) of all the bytes before it, so that a corrupted file is refused, not
+//! loaded with damaged weights (files written before the checksum existed end after the blocks).
 
 use super::nets::ActorCritic;
 use super::ppo::Ppo;
@@ -51,6 +53,7 @@ pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &bu
         out.extend((block.len() as u64).to_le_bytes());
         out.extend(block);
     }
+    out.extend(super::tensorboard::crc32c(&out).to_le_bytes());
     let tmp = path.with_extension("partial");
     std::fs::write(&tmp, &out).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
@@ -77,6 +80,12 @@ pub fn read_blocks<H: serde::de::DeserializeOwned>(path: &Path) -> Result<Blocks
         let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
         blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
         at += 8 + len;
+    }
+    match &data[at..] {
+        [] => {} // written before the checksum
+        crc if crc.len() == 4 && super::tensorboard::crc32c(&data[..at]).to_le_bytes() == crc => {}
+        crc if crc.len() == 4 => bail!("{file} is corrupt (its checksum does not match)"),
+        _ => bail!("{file} is corrupt ({} unexpected bytes after its blocks)", data.len() - at),
     }
     let header: H = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
     let optim = blocks.pop().unwrap();
