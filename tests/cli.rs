@@ -135,6 +135,19 @@ fn bench_json_has_the_contract_fields() {
     let v = bench_json("bc", "collect_steps_per_s", &["--batch", "8"]);
     assert!(v["update_ms"].as_f64().unwrap() > 0.0 && v["batch"].as_u64() == Some(8) && v["device"].as_str().is_some(), "{v}");
     assert!(v["forward_ms"].as_f64().unwrap() > 0.0, "{v}");
+    let o = bin().args(["bench", "ppo", "--envs", "64", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // 64 x 24 steps in 4 mini-batches, 5 epochs
+    assert!(v["update_ms"].as_f64().unwrap() > 0.0 && v["batch"].as_u64() == Some(384) && v["updates"].as_u64() == Some(20) && v["device"].as_str().is_some(), "{v}");
+}
+
+#[test]
+fn bench_all_prints_one_object_per_benchmark() {
+    let o = bin().args(["bench", "all", "--envs", "8", "--steps", "2", "--warmup", "1", "--batch", "8", "--cpu-seconds", "0.01", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let names: Vec<String> = String::from_utf8_lossy(&o.stdout).lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["bench"].as_str().unwrap().to_string()).collect();
+    assert_eq!(names, ["physics", "env", "render", "ppo", "bc"]);
 }
 
 #[test]

@@ -1,18 +1,23 @@
-//! `grasp-gpu bench physics|env|render --envs N --steps K [--json]`: throughput on the GPU.
+//! `grasp-gpu bench physics|env|render|ppo|bc|all --envs N --steps K [--json]`: throughput on the GPU.
 //! physics: substeps + kinematics + Jacobian, next to the single-thread CPU twin in the same run.
 //! env: the grasp task's whole step (action IK, physics, task, kinematics) under random actions
 //! drawn by Burn on the device each step.
 //! render: the student's stereo pair of every environment (one frame = both images of one
 //! environment), rendered --steps times from a reset scene.
+//! ppo: one PPO update of the teacher's actor and critic on one mini-batch of a rollout of --envs
+//! (ppo.num_envs) x ppo.steps_per_env random observations (forward, losses, backward, grad-norm clip,
+//! Adam, the adaptive learning rate's KL), on the networks' device: one call of the update (epochs x
+//! mini-batches of them, as training runs it) after a warm-up call, per mini-batch.
 //! bc: one student update (forward, losses, backward, grad-norm clip, Adam) on a mini-batch of
 //! --batch samples, on the networks' device (--nn-device), timed --steps times after --warmup; and
 //! collection: --envs environments stepped under the teacher's and the student's actions with the
 //! student's views rendered every step.
-//! `--json` prints one object on stdout: bench, envs, steps, seconds, env_steps_per_s, adapter,
+//! all: each of them in turn, at its own default size unless --envs is given.
+//! `--json` prints one object on stdout (all: one per line): bench, envs, steps, seconds, env_steps_per_s, adapter,
 //! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env substeps and
 //! stages_ms (each stage of the step alone, ms per call); for render frames, frames_per_s, width,
-//! height, cameras, triangles; for bc update_ms, updates, collect_steps_per_s (seconds: the timed
-//! collection), device, batch. A public contract: extend only.
+//! height, cameras, triangles; for ppo update_ms, updates, batch, device; for bc update_ms, updates,
+//! collect_steps_per_s (seconds: the timed collection), device, batch. A public contract: extend only.
 
 use crate::config::Config;
 use crate::cpu;
@@ -29,7 +34,7 @@ pub struct Args {
     /// What to measure.
     #[arg(value_enum)]
     pub what: What,
-    /// Parallel environments (default: 2048; for bc, bc.num_envs, 10).
+    /// Parallel environments (default: 2048; for ppo, ppo.num_envs; for bc, bc.num_envs, 10).
     #[arg(long)]
     pub envs: Option<usize>,
     /// Timed control steps on the GPU (after --warmup untimed ones).
@@ -47,7 +52,7 @@ pub struct Args {
     /// bc: samples in the timed mini-batch (the recipe: a tenth of the full buffer of 1000 x 10).
     #[arg(long, default_value_t = 1000)]
     pub batch: usize,
-    /// bc: where the student runs.
+    /// ppo, bc: where the networks run.
     #[arg(long, value_enum, default_value_t = super::train::NnDevice::Auto)]
     pub nn_device: super::train::NnDevice,
 }
@@ -57,19 +62,34 @@ pub enum What {
     Physics,
     Env,
     Render,
+    Ppo,
     Bc,
+    /// Every benchmark in turn (with --json: one object per line).
+    All,
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
-    let n = args.envs.unwrap_or(if matches!(args.what, What::Bc) { cfg.bc.num_envs } else { 2048 });
-    if n == 0 || args.steps == 0 {
+    if args.envs == Some(0) || args.steps == 0 {
         return Err(crate::config::InputError::msg("--envs and --steps must be at least 1"));
     }
+    let one = |what: &What| {
+        let n = args.envs.unwrap_or(match what {
+            What::Bc => cfg.bc.num_envs,
+            What::Ppo => cfg.ppo.num_envs,
+            _ => 2048,
+        });
+        match what {
+            What::Physics => physics(cfg, args, n),
+            What::Env => env(cfg, args, n),
+            What::Render => render(cfg, args, n),
+            What::Ppo => ppo(cfg, args, n),
+            What::Bc => bc(cfg, args, n),
+            What::All => unreachable!("all runs the others"),
+        }
+    };
     match args.what {
-        What::Physics => physics(cfg, args, n),
-        What::Env => env(cfg, args, n),
-        What::Render => render(cfg, args, n),
-        What::Bc => bc(cfg, args, n),
+        What::All => [What::Physics, What::Env, What::Render, What::Ppo, What::Bc].iter().try_for_each(one),
+        ref what => one(what),
     }
 }
 
@@ -151,6 +171,49 @@ fn render(cfg: &Config, args: &Args, n: usize) -> Result<()> {
             ch / 3,
             renderer.tris.len()
         );
+    }
+    Ok(())
+}
+
+fn ppo(cfg: &Config, args: &Args, n: usize) -> Result<()> {
+    use crate::rl::ppo::{Ppo, Rollout};
+    use crate::task::gpu::N_OBS;
+    use burn::module::Module;
+    let gpu = crate::gpu::Gpu::get()?;
+    let (nn, on_cpu) = args.nn_device.pick(gpu);
+    nn.seed(cfg.task.seed as u64);
+    let c = &cfg.ppo;
+    let mut ppo = Ppo::new(c, N_OBS, 6, &nn, cfg.task.seed as u64);
+    // A rollout as training collects it, on random observations and rewards.
+    let (mut r, policy) = (Rollout::default(), ppo.model.valid());
+    let random = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &nn);
+    for _ in 0..c.steps_per_env {
+        let obs = random([n, N_OBS]);
+        let act = ppo.act(&policy, obs.clone());
+        r.rewards.push(random([n, 1]).squeeze_dim(1));
+        r.dones.push(Tensor::<1>::zeros([n], &nn));
+        r.obs.push(obs);
+        r.actions.push(act.actions);
+        r.log_probs.push(act.log_prob);
+        r.values.push(act.value);
+        r.means.push(act.mean);
+    }
+    let last = policy.value(random([n, N_OBS]));
+    let sync = || nn.sync().map_err(|e| anyhow::anyhow!("{e:?}"));
+    if args.warmup > 0 {
+        ppo.update(&r, last.clone());
+    }
+    sync()?;
+    let t0 = Instant::now();
+    ppo.update(&r, last);
+    sync()?;
+    let updates = c.epochs * c.mini_batches;
+    let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
+    let (batch, device) = (n * c.steps_per_env / c.mini_batches, if on_cpu { "cpu" } else { "gpu" });
+    if args.json {
+        println!("{}", json!({"bench": "ppo", "update_ms": update_ms, "updates": updates, "batch": batch, "device": device, "envs": n, "adapter": gpu.adapter.name}));
+    } else {
+        println!("ppo update on the {device} ({}): {update_ms:.1} ms per mini-batch of {batch} samples (mean of {updates}: actor {:?}, critic {:?})", if on_cpu { "Burn flex" } else { gpu.adapter.name.as_str() }, c.actor_hidden, c.critic_hidden);
     }
     Ok(())
 }
