@@ -8,20 +8,12 @@ The same network and update as src/rl/bc.rs (docs/recipe.md, stage 2): a CNN sha
 features plus the 7-float hand pose, the pose head [64, 64] on each view; loss = action MSE + both
 views' pose losses; backward, global grad-norm clip 1.0, Adam lr 1e-3. Random data, as bench bc.
 """
-import argparse
 import json
-import time
 
 import torch
 from torch import nn
 
-
-def mlp(i, hidden, o):
-    layers, d = [], i
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.ReLU()]
-        d = h
-    return nn.Sequential(*layers, nn.Linear(d, o))
+from torch_bench import mlp, parse, timed
 
 
 class Student(nn.Module):
@@ -48,13 +40,7 @@ def pose_loss(pred, target):
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--batch", type=int, default=1000)
-    p.add_argument("--steps", type=int, default=3)
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--json", action="store_true")
-    a = p.parse_args()
-    torch.set_num_threads(a.threads)
+    a = parse(batch=1000, steps=3)
     torch.manual_seed(0)
     model = Student()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
@@ -72,18 +58,10 @@ def main():
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
 
-    update()  # warm-up
-    times = []
-    for _ in range(a.steps):
-        t0 = time.perf_counter()
-        update()
-        times.append(time.perf_counter() - t0)
-    ms = 1e3 * sum(times) / len(times)
+    times = timed(update, a.steps, warmup=1)
+    ms = sum(times) / len(times)
     # the forward pass and the losses alone (training mode, graph recorded), as bench bc's forward_ms
-    t0 = time.perf_counter()
-    for _ in range(a.steps):
-        losses().item()
-    fwd = 1e3 * (time.perf_counter() - t0) / a.steps
+    fwd = sum(timed(lambda: losses().item(), a.steps, warmup=0)) / a.steps
     if a.json:
         print(json.dumps({"bench": "bc_torch", "update_ms": ms, "forward_ms": fwd, "batch": b, "threads": a.threads, "torch": torch.__version__}))
     else:

@@ -9,31 +9,17 @@ previous policy (as the adaptive learning rate reads it every mini-batch); backw
 grad-norm clip 1.0, Adam at 3e-4. Random observations, actions, advantages and returns, as the
 bench. Prints the median over --steps updates after two warm-up ones.
 """
-import argparse
 import json
 import statistics
-import time
 
 import torch
 from torch import nn
 
-
-def mlp(i, hidden, o):
-    layers, d = [], i
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.ReLU()]
-        d = h
-    return nn.Sequential(*layers, nn.Linear(d, o))
+from torch_bench import mlp, parse, timed
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--batch", type=int, default=12288)
-    p.add_argument("--steps", type=int, default=20)
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--json", action="store_true")
-    a = p.parse_args()
-    torch.set_num_threads(a.threads)
+    a = parse(batch=12288, steps=20)
     torch.manual_seed(1)
     hidden = [256, 256, 128]
     actor, critic = mlp(14, hidden, 6), mlp(14, hidden, 1)
@@ -66,14 +52,7 @@ def main():
         nn.utils.clip_grad_norm_(params, 1.0)
         opt.step()
 
-    for _ in range(2):
-        update()
-    times = []
-    for _ in range(a.steps):
-        t0 = time.perf_counter()
-        update()
-        times.append((time.perf_counter() - t0) * 1e3)
-    ms = statistics.median(times)
+    ms = statistics.median(timed(update, a.steps, warmup=2))
     if a.json:
         print(json.dumps({"bench": "ppo_torch", "update_ms": ms, "batch": b, "threads": a.threads, "torch": torch.__version__}))
     else:
