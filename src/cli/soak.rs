@@ -2,10 +2,11 @@
 //! the grasp task under uniform random actions in [-S, S] (S up to 100x the policy's range drives the
 //! arm into its limits, the ground and the box). Counts the environments the task reset for
 //! non-finite state, and the non-finite values that reached an observation or a reward (must be 0:
-//! the run fails otherwise). Resident memory and the GPU memory reserved, after the first steps and
-//! at the end, show growth. `--json` prints one object: envs, steps, env_steps, action_scale,
-//! box_free, seconds, env_steps_per_s, nonfinite_resets, nonfinite_values, rss_start_mib,
-//! rss_end_mib, gpu_start_mib, gpu_end_mib, adapter (a public contract: extend only).
+//! the run fails otherwise). Resident memory and the GPU memory reserved, after the first steps,
+//! halfway and at the end, tell growth from a one-time rise. `--json` prints one object: envs, steps,
+//! env_steps, action_scale, box_free, seconds, env_steps_per_s, nonfinite_resets, nonfinite_values,
+//! rss_start_mib, rss_mid_mib, rss_end_mib, gpu_start_mib, gpu_end_mib, adapter (a public contract:
+//! extend only).
 
 use crate::config::{Config, InputError};
 use crate::rl::env::VecEnv;
@@ -66,7 +67,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     bar.set_style(indicatif::ProgressStyle::with_template("soak [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").expect("a valid template").progress_chars("#>."));
     let warm = args.steps.min(10);
     let gpu_mib = || env.sim.gpu.memory_reserved() as f64 / (1u64 << 20) as f64;
-    let (t0, mut rss_start, mut gpu_start) = (Instant::now(), None, 0.0);
+    let (t0, mut rss_start, mut rss_mid, mut gpu_start) = (Instant::now(), None, None, 0.0);
     for k in 1..=args.steps {
         let step = env.step(Tensor::<2>::random([args.envs, 6], Distribution::Uniform(-s as f64, s as f64), &device))?;
         let obs = step.obs.get("policy").context("no policy observations")?;
@@ -74,6 +75,9 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         if k == warm {
             env.sim.gpu.sync()?;
             (rss_start, gpu_start) = (rss_mib(), gpu_mib());
+        }
+        if k == args.steps / 2 {
+            rss_mid = rss_mib();
         }
         bar.set_position(k as u64);
         if bar.is_hidden() && k % (args.steps / 10).max(1) == 0 && !args.json {
@@ -89,20 +93,21 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         let doc = json!({
             "bench": "soak", "envs": args.envs, "steps": args.steps, "env_steps": env_steps, "action_scale": s,
             "box_free": args.free_box, "seconds": seconds, "env_steps_per_s": env_steps as f64 / seconds,
-            "nonfinite_resets": resets, "nonfinite_values": leaks, "rss_start_mib": rss_start, "rss_end_mib": rss_end, "gpu_start_mib": gpu_start, "gpu_end_mib": gpu_end,
+            "nonfinite_resets": resets, "nonfinite_values": leaks, "rss_start_mib": rss_start, "rss_mid_mib": rss_mid, "rss_end_mib": rss_end, "gpu_start_mib": gpu_start, "gpu_end_mib": gpu_end,
             "adapter": adapter.name,
         });
         println!("{doc}");
     } else {
         let mib = |m: Option<f64>| m.map_or("?".into(), |m| format!("{m:.0}"));
         println!(
-            "soak on {}: {} envs x {} steps = {env_steps} env-steps in {seconds:.1} s ({:.0}/s), actions in +-{s}, box {}: {resets} environments reset for non-finite state, {leaks} non-finite values reached an observation or a reward; resident memory {} -> {} MiB, GPU memory reserved {gpu_start:.0} -> {gpu_end:.0} MiB",
+            "soak on {}: {} envs x {} steps = {env_steps} env-steps in {seconds:.1} s ({:.0}/s), actions in +-{s}, box {}: {resets} environments reset for non-finite state, {leaks} non-finite values reached an observation or a reward; resident memory {} -> {} -> {} MiB (after warm-up, halfway, at the end), GPU memory reserved {gpu_start:.0} -> {gpu_end:.0} MiB",
             adapter.name,
             args.envs,
             args.steps,
             env_steps as f64 / seconds,
             if args.free_box { "free" } else { "fixed" },
             mib(rss_start),
+            mib(rss_mid),
             mib(rss_end)
         );
     }
