@@ -127,7 +127,8 @@ impl Buffer {
     pub fn new(capacity: usize, image: [usize; 3], dev: &Device) -> Self {
         let z = |w: usize| Tensor::<2>::zeros([capacity, w], dev);
         let dtype = Self::image_dtype(dev);
-        Self { image, capacity, len: 0, next: 0, dtype, images: z(image.iter().product()).cast(dtype), hand: z(7), box_pose: z(7), teacher: z(6) }
+        let images = Tensor::<2>::zeros([capacity, image.iter().product()], (dev, dtype));
+        Self { image, capacity, len: 0, next: 0, dtype, images, hand: z(7), box_pose: z(7), teacher: z(6) }
     }
 
     fn image_dtype(dev: &Device) -> DType {
@@ -315,6 +316,8 @@ mod tests {
         let dev = Device::flex();
         // 3 steps of 2 environments
         let mut buf = Buffer::new(6, [6, 4, 4], &dev);
+        // images kept compact from the start (not f32 then cast: twice the memory for a moment)
+        assert_eq!((buf.images.dtype(), buf.dtype), (DType::F16, DType::F16));
         for k in 1..=4 {
             buf.push(step(2, k as f32 / 8.0));
             assert_eq!(buf.len(), (2 * k).min(6));
