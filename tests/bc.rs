@@ -73,7 +73,7 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let o = train_bc(&cfg, &logs, &["--max-iterations", "4", "--resume"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("checkpoint_3.ckpt (iteration 3)"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("checkpoint_3.ckpt (iteration 3), with its buffer (12 samples, saved at iteration 3)"), "{}", stderr(&o));
     assert_eq!(String::from_utf8_lossy(&o.stdout).lines().filter(|l| l.contains("/4 |")).count(), 1);
     assert_eq!(ckpts(&dir), vec![2, 3, 4]);
 

@@ -216,7 +216,7 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
     let mut d = Distiller::new(env, bc, teacher, dir.clone(), gpu.device.clone(), cfg.task.seed as u64)?;
     if args.resume {
         match d.resume().map_err(InputError::wrap)? {
-            Some(p) => eprintln!("resuming from {} (iteration {}); the buffer starts empty", p.display(), d.iteration),
+            Some((p, buffer)) => eprintln!("resuming from {} (iteration {}), {buffer}", p.display(), d.iteration),
             None => eprintln!("--resume: no checkpoint in {}, starting afresh", dir.display()),
         }
     }

@@ -18,7 +18,10 @@ use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::relu;
-use burn::tensor::{DType, Device, Int, Tensor};
+use anyhow::{Context, Result, bail};
+use burn::tensor::{DType, Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// The CNN applied to each view: (n, 3, H, W) -> (n, channels * pool^2) features.
 #[derive(Module, Debug)]
@@ -113,6 +116,19 @@ pub struct Buffer {
     teacher: Tensor<2>,
 }
 
+const BUFFER_MAGIC: &[u8; 8] = b"GRASPBF1";
+
+/// What a saved buffer was made for, and where its ring stood.
+#[derive(Serialize, Deserialize)]
+struct BufferHeader {
+    capacity: usize,
+    image: [usize; 3],
+    dtype: String,
+    len: usize,
+    next: usize,
+    iteration: usize,
+}
+
 /// A mini-batch drawn from the buffer, in f32: images (b, 6, H, W), hand and box pose (b, 7),
 /// teacher action (b, 6).
 pub struct Batch {
@@ -187,6 +203,39 @@ impl Buffer {
         }
         self.next = (self.next + n) % self.capacity;
         self.len = (self.len + n).min(self.capacity);
+    }
+
+    /// Writes the buffer to `path` (in the layout of checkpoints: a JSON header, then the tensors' raw
+    /// bytes, then a checksum), so that a resumed run keeps its experience.
+    pub fn save(&self, path: &Path, iteration: usize) -> Result<()> {
+        let h = BufferHeader { capacity: self.capacity, image: self.image, dtype: format!("{:?}", self.dtype), len: self.len, next: self.next, iteration };
+        let raw = |t: &Tensor<2>| t.clone().into_data().as_bytes().to_vec();
+        let blocks = [serde_json::to_vec(&h)?, raw(&self.images), raw(&self.hand), raw(&self.box_pose), raw(&self.teacher)];
+        super::checkpoint::write_file(path, BUFFER_MAGIC, &blocks.iter().map(|b| b.as_slice()).collect::<Vec<_>>())
+    }
+
+    /// Restores what `save` wrote, if it was made for this buffer's capacity, image shape and dtype;
+    /// returns (samples, the iteration it was saved at).
+    pub fn load(&mut self, path: &Path) -> Result<(usize, usize)> {
+        let file = path.display();
+        let mut b = super::checkpoint::read_file(path, BUFFER_MAGIC, 5)?;
+        let h: BufferHeader = serde_json::from_slice(&b[0]).with_context(|| format!("{file}: bad header"))?;
+        let want = (self.capacity, self.image, format!("{:?}", self.dtype));
+        if (h.capacity, h.image, h.dtype.clone()) != want || h.len > h.capacity || h.next >= h.capacity {
+            bail!("{file} holds {} of {} samples of {:?} {} images (next {}); this run's buffer is {} samples of {:?} {}", h.len, h.capacity, h.image, h.dtype, h.next, want.0, want.1, want.2);
+        }
+        let dev = self.hand.device();
+        let mut tensor = |w: usize, dtype: DType| -> Result<Tensor<2>> {
+            let bytes = b.pop().expect("five blocks");
+            if bytes.len() != self.capacity * w * dtype.size() {
+                bail!("{file} is corrupt (a block of {} bytes where {} belong)", bytes.len(), self.capacity * w * dtype.size());
+            }
+            Ok(Tensor::from_data(TensorData::from_bytes_vec(bytes, [self.capacity, w], dtype), (&dev, dtype)))
+        };
+        let (teacher, box_pose, hand) = (tensor(6, DType::F32)?, tensor(7, DType::F32)?, tensor(7, DType::F32)?);
+        let images = tensor(self.image.iter().product(), self.dtype)?;
+        (self.images, self.hand, self.box_pose, self.teacher, self.len, self.next) = (images, hand, box_pose, teacher, h.len, h.next);
+        Ok((h.len, h.iteration))
     }
 
     /// The samples at `idx` (each < len), as f32.
@@ -309,6 +358,28 @@ mod tests {
     fn step(n: usize, v: f32) -> Batch {
         let dev = Device::flex();
         Batch { images: Tensor::full([n, 6, 4, 4], v, &dev), hand: Tensor::full([n, 7], v, &dev), box_pose: Tensor::full([n, 7], v, &dev), teacher: Tensor::full([n, 6], v, &dev) }
+    }
+
+    #[test]
+    fn a_saved_buffer_loads_back_and_refuses_another_shape() {
+        let dev = Device::flex();
+        let mut buf = Buffer::new(6, [6, 4, 4], &dev);
+        for k in 1..=4 {
+            buf.push(step(2, k as f32 / 8.0));
+        }
+        let path = std::env::temp_dir().join(format!("grasp-gpu-buffer-{}.bin", std::process::id()));
+        buf.save(&path, 7).unwrap();
+        let mut back = Buffer::new(6, [6, 4, 4], &dev);
+        assert_eq!(back.load(&path).unwrap(), (6, 7));
+        assert_eq!((back.len, back.next), (buf.len, buf.next));
+        let idx = || Tensor::from_data(TensorData::new((0..6i64).collect::<Vec<_>>(), [6]), &dev);
+        let (a, b) = (buf.batch(idx()), back.batch(idx()));
+        for (x, y) in [(a.images.reshape([6, 96]), b.images.reshape([6, 96])), (a.hand, b.hand), (a.box_pose, b.box_pose), (a.teacher, b.teacher)] {
+            assert_eq!(x.into_data().try_to_vec::<f32>().unwrap(), y.into_data().try_to_vec::<f32>().unwrap());
+        }
+        let err = format!("{:#}", Buffer::new(8, [6, 4, 4], &dev).load(&path).unwrap_err());
+        assert!(err.contains("this run's buffer is 8 samples"), "{err}");
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

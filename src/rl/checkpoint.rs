@@ -48,16 +48,44 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
 pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer) -> Result<()> {
     let model = model.into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"))?;
     let optim = opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
-    let mut out = MAGIC.to_vec();
-    for block in [serde_json::to_vec(header)?.as_slice(), &model[..], &optim[..]] {
+    write_file(path, MAGIC, &[&serde_json::to_vec(header)?, &model, &optim])
+}
+
+/// A file of this layout: `magic`, length-prefixed `blocks`, their CRC-32C; written atomically.
+pub(crate) fn write_file(path: &Path, magic: &[u8; 8], blocks: &[&[u8]]) -> Result<()> {
+    let mut out = magic.to_vec();
+    for block in blocks {
         out.extend((block.len() as u64).to_le_bytes());
-        out.extend(block);
+        out.extend(*block);
     }
     out.extend(super::tensorboard::crc32c(&out).to_le_bytes());
     let tmp = path.with_extension("partial");
     std::fs::write(&tmp, &out).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
+}
+
+/// The `n` blocks of a file `write_file` wrote with `magic` (checksum checked where there is one).
+pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Vec<u8>>> {
+    let file = path.display();
+    let data = std::fs::read(path).with_context(|| format!("cannot read {file}"))?;
+    if data.len() < 8 || &data[..8] != magic {
+        bail!("{file} is not a grasp-gpu {}", if magic == MAGIC { "checkpoint" } else { "file of this kind" });
+    }
+    let mut at = 8;
+    let mut blocks = Vec::new();
+    for _ in 0..n {
+        let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
+        blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
+        at += 8 + len;
+    }
+    match &data[at..] {
+        [] => {} // written before the checksum
+        crc if crc.len() == 4 && super::tensorboard::crc32c(&data[..at]).to_le_bytes() == crc => {}
+        crc if crc.len() == 4 => bail!("{file} is corrupt (its checksum does not match)"),
+        _ => bail!("{file} is corrupt ({} unexpected bytes after its blocks)", data.len() - at),
+    }
+    Ok(blocks)
 }
 
 /// A checkpoint's blocks: its header `H`, then the networks' and the optimizer's bytes.
@@ -70,23 +98,7 @@ pub struct Blocks<H> {
 /// Reads a checkpoint's blocks (any header type; the caller checks the architecture).
 pub fn read_blocks<H: serde::de::DeserializeOwned>(path: &Path) -> Result<Blocks<H>> {
     let file = path.display();
-    let data = std::fs::read(path).with_context(|| format!("cannot read checkpoint {file}"))?;
-    if data.len() < 8 || &data[..8] != MAGIC {
-        bail!("{file} is not a grasp-gpu checkpoint");
-    }
-    let mut at = 8;
-    let mut blocks = Vec::new();
-    for _ in 0..3 {
-        let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
-        blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
-        at += 8 + len;
-    }
-    match &data[at..] {
-        [] => {} // written before the checksum
-        crc if crc.len() == 4 && super::tensorboard::crc32c(&data[..at]).to_le_bytes() == crc => {}
-        crc if crc.len() == 4 => bail!("{file} is corrupt (its checksum does not match)"),
-        _ => bail!("{file} is corrupt ({} unexpected bytes after its blocks)", data.len() - at),
-    }
+    let mut blocks = read_file(path, MAGIC, 3)?;
     let header: H = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
     let optim = blocks.pop().unwrap();
     let model = blocks.pop().unwrap();

@@ -3,8 +3,9 @@
 //! every step goes into the FIFO buffer, then the student learns from random mini-batches of it. Logs,
 //! TensorBoard scalars and checkpoint_<iter>.ckpt files go to the log folder, as in stage 1.
 //!
-//! The buffer is not saved: `--resume` continues the student and its optimizer from a checkpoint and
-//! refills the buffer from there.
+//! Every checkpoint also rewrites buffer.bin, the buffer's experience: `--resume` continues the
+//! student, its optimizer and its buffer (a buffer.bin made for another buffer size is left, and the
+//! buffer refills).
 
 use super::bc::{Batch, Bc, Buffer, dagger};
 use super::checkpoint::{self, Blocks, STUDENT};
@@ -125,20 +126,35 @@ impl<E: VisionEnv> Distiller<E> {
         self.buffer.bytes()
     }
 
-    /// Loads the newest checkpoint in the log folder (student, optimizer, iteration); returns its path.
-    pub fn resume(&mut self) -> Result<Option<PathBuf>> {
+    /// Loads the newest checkpoint in the log folder (student, optimizer, iteration) and the buffer
+    /// saved with it; returns the checkpoint's path and what became of the buffer, in words.
+    pub fn resume(&mut self) -> Result<Option<(PathBuf, String)>> {
         let Some((_, path)) = checkpoint::list(&self.log_dir, STUDENT).pop() else { return Ok(None) };
         let b = read(&path, &self.bc.cfg, self.env.image_shape())?;
         self.bc.model = checkpoint::load_record(&path, self.bc.model.clone(), b.model)?;
         checkpoint::load_optimizer(&path, &mut self.bc.opt, b.optim)?;
         self.iteration = b.header.iteration;
         self.rng ^= (self.iteration as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        Ok(Some(path))
+        // The buffer is experience, not state: one that cannot be used costs a refill, not the run.
+        let file = self.buffer_file();
+        let buffer = match self.buffer.load(&file) {
+            Ok((n, it)) => format!("with its buffer ({n} samples, saved at iteration {it})"),
+            Err(_) if !file.exists() => format!("the buffer starts empty (no {})", file.display()),
+            Err(e) => format!("the buffer starts empty ({e:#})"),
+        };
+        Ok(Some((path, buffer)))
     }
 
+    /// The buffer's file, beside the checkpoints (one, overwritten at every checkpoint).
+    fn buffer_file(&self) -> PathBuf {
+        self.log_dir.join("buffer.bin")
+    }
+
+    /// Writes checkpoint_<iteration>.ckpt, then the buffer.
     pub fn save(&self) -> Result<PathBuf> {
         let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
         checkpoint::write(&path, &Header::new(&self.bc.cfg, self.env.image_shape(), self.iteration), self.bc.model.clone(), &self.bc.opt)?;
+        self.buffer.save(&self.buffer_file(), self.iteration)?;
         Ok(path)
     }
 
