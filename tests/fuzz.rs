@@ -1,5 +1,5 @@
 //! Fuzzing every file the program reads: a valid config TOML, trace JSON, URDF, our checkpoints
-//! (teacher and student) and an rsl_rl `.pt`, mutated by proptest (lines dropped, numbers replaced
+//! (teacher and student), stage 2's saved buffer and an rsl_rl `.pt`, mutated by proptest (lines dropped, numbers replaced
 //! by NaN, infinities, huge, negative or wrongly typed values, truncation, random bytes, flipped
 //! bits). Every case must end in a value or an error, never a panic (and a changed checkpoint never
 //! loads: its checksum refuses it); the readers' errors are what the
@@ -198,6 +198,20 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
         std::fs::write(&path, b).unwrap();
         let ok = distill::read(&path, &cfg, image).and_then(|blocks| checkpoint::load_record(&path, Student::new(&cfg, &dev), blocks.model)).is_ok();
         assert!(!ok || b == bytes, "a changed checkpoint loaded");
+        ok
+    });
+}
+
+#[test]
+fn mutated_stage_2_buffers_load_or_give_an_error() {
+    let dev = Device::flex();
+    let valid = tmp("buffer.bin");
+    grasp_gpu::rl::bc::Buffer::new(4, [6, 8, 8], &dev).save(&valid, 2).unwrap();
+    let (path, bytes) = (tmp("buffer-mutated.bin"), std::fs::read(&valid).unwrap());
+    fuzz("stage 2 buffer", &bytes, 300, |b| {
+        std::fs::write(&path, b).unwrap();
+        let ok = grasp_gpu::rl::bc::Buffer::new(4, [6, 8, 8], &dev).load(&path).is_ok();
+        assert!(!ok || b == bytes, "a changed buffer loaded");
         ok
     });
 }
