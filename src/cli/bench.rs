@@ -93,17 +93,22 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     }
 }
 
-/// Times `steps` calls of `f` after `warmup` untimed ones, the GPU finished at both ends.
+/// Times `steps` calls of `f` after `warmup` untimed ones, the GPU finished at both ends (a bar on a
+/// terminal meanwhile).
 fn timed(gpu: &crate::gpu::Gpu, warmup: usize, steps: usize, mut f: impl FnMut()) -> Result<f64> {
+    let bar = super::progress::steps(warmup + steps, "bench");
     for _ in 0..warmup {
         f();
+        bar.inc(1);
     }
     gpu.sync()?;
     let t0 = Instant::now();
     for _ in 0..steps {
         f();
+        bar.inc(1);
     }
     gpu.sync()?;
+    bar.finish_and_clear();
     Ok(t0.elapsed().as_secs_f64())
 }
 
@@ -235,14 +240,17 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let images = Tensor::<4>::random([b, ch, h, w], Distribution::Uniform(0.0, 1.0), &nn);
     let (hand, box_pose, teacher) = (r([b, 7]), r([b, 7]), r([b, 6]));
     let sync = || nn.sync().map_err(|e| anyhow::anyhow!("{e:?}"));
-    for _ in 0..args.warmup.min(1) {
+    let (warm, updates) = (args.warmup.min(1), args.steps.min(10));
+    let bar = super::progress::steps(warm + 2 * updates, "bc"); // the updates, then the forward passes
+    for _ in 0..warm {
         student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?;
+        bar.inc(1);
     }
     sync()?;
-    let updates = args.steps.min(10);
     let t0 = Instant::now();
     for _ in 0..updates {
         student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?;
+        bar.inc(1);
     }
     sync()?;
     let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
@@ -252,8 +260,10 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     for _ in 0..updates {
         let (a, p) = student.losses(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
         (a + p).try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed: {e:?}"))?;
+        bar.inc(1);
     }
     let forward_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
+    bar.finish_and_clear();
 
     // Collection, as train --stage bc steps: the views rendered and the hand pose read (VisionEnv),
     // the teacher (an untrained actor of the config's shape: the cost is the same) and the student

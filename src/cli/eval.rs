@@ -332,8 +332,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         if on_cpu { "the CPU (Burn flex)" } else { "the GPU" }
     );
     let mut recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
-    let bar = indicatif::ProgressBar::new(total as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("{prefix:>6} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").unwrap().progress_chars("#>."));
+    let bar = super::progress::steps(total, Phase::Policy.name());
     // Off a terminal the bar is hidden: one line per phase instead.
     let phase_done = |phase: Phase, k: usize| {
         if bar.is_hidden() {
@@ -343,7 +342,6 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
 
     let mut obs = env.reset(false)?.get("policy").context("no policy observations")?.clone();
     let start = snapshot(&env.sim, &env.state, &env.opt)?;
-    bar.set_prefix(Phase::Policy.name());
     for k in 0..policy_steps {
         if let Some(r) = recorder.as_mut() {
             r.frame(&env, k)?;

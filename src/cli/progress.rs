@@ -1,10 +1,17 @@
-//! Training's progress for a person: on a terminal, an indicatif bar (iterations, elapsed, the loop's
+//! Progress for a person. Training: on a terminal, an indicatif bar (iterations, elapsed, the loop's
 //! own ETA) kept under the per-iteration lines; off a terminal (a log file, CI), one plain line per
-//! iteration with its progress.
+//! iteration with its progress. Other long work (evaluation, soak, benchmarks): a bar of steps.
 
 use crate::rl::runner::{Report, plain_line};
 use indicatif::{FormattedDuration, ProgressBar, ProgressStyle};
 use std::time::Duration;
+
+/// A bar of `len` steps named `prefix` on stderr, hidden where stderr is no terminal.
+pub fn steps(len: usize, prefix: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64).with_prefix(prefix.to_string());
+    bar.set_style(ProgressStyle::with_template("{prefix:>6} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").expect("a valid template").progress_chars("#>."));
+    bar
+}
 
 pub struct Progress(ProgressBar);
 

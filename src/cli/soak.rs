@@ -63,8 +63,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     device.seed(cfg.task.seed as u64);
     let obs = env.reset(true)?;
     let mut leaks = nonfinite(obs.get("policy").context("no policy observations")?.clone());
-    let bar = indicatif::ProgressBar::new(args.steps as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("soak [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").expect("a valid template").progress_chars("#>."));
+    let bar = super::progress::steps(args.steps, "soak");
     let warm = args.steps.min(10);
     let gpu_mib = || env.sim.gpu.memory_reserved() as f64 / (1u64 << 20) as f64;
     let (t0, mut rss_start, mut rss_mid, mut gpu_start) = (Instant::now(), None, None, 0.0);
