@@ -28,6 +28,7 @@ pub mod cli;
 pub mod config;
 pub mod cpu;
 pub mod gpu;
+pub mod host;
 pub mod model;
 pub mod render;
 pub mod rl;

@@ -307,6 +307,10 @@ fn train_with_one_seed_repeats_its_scalars_bit_for_bit() {
     };
     let (a, b, other) = (run("det-a", "7"), run("det-b", "7"), run("det-c", "8"));
     assert!(a.iter().any(|(tag, step, _)| tag == "Loss/value_function" && *step == 3), "{a:?}");
+    // and, beside them, the process's resident memory (wall-clock and memory figures: not compared)
+    let events = std::fs::read_dir(tmp("det-a").join("grasp_rl")).unwrap().map(|e| e.unwrap().path()).find(|p| p.to_string_lossy().contains("tfevents")).unwrap();
+    let memory: Vec<f32> = grasp_gpu::rl::tensorboard::read_scalars(&events).unwrap().into_iter().filter(|(t, ..)| t == "Perf/resident_mib").map(|(.., v)| v).collect();
+    assert!(memory.len() == 3 && memory.iter().all(|&m| m > 1.0), "{memory:?}");
     assert_eq!(a, b, "the same seed, configuration and device");
     assert_ne!(a, other, "another seed, another run");
 }

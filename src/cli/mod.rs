@@ -56,12 +56,6 @@ pub struct ConfigArgs {
     print: bool,
 }
 
-/// A `Field:   N kB` line of a /proc file (Linux), in KiB.
-fn proc_kib(file: &str, field: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(file).ok()?;
-    text.lines().find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))?.trim().strip_suffix("kB")?.trim().parse().ok()
-}
-
 /// `config --print`.
 fn print_config(cfg: &crate::config::Config, from_file: bool) -> anyhow::Result<()> {
     print!("{}", if from_file { cfg.to_toml() } else { crate::config::DEFAULT_TOML.to_string() });

@@ -43,11 +43,6 @@ pub fn nonfinite<const D: usize>(x: Tensor<D>) -> Tensor<1, Int> {
     x.is_finite().bool_not().int().sum()
 }
 
-/// This process's resident memory (MiB), where /proc tells it.
-fn rss_mib() -> Option<f64> {
-    super::proc_kib("/proc/self/status", "VmRSS").map(|k| k as f64 / 1024.0)
-}
-
 pub fn run(base: &Config, args: &Args) -> Result<()> {
     let s = args.action_scale;
     if args.envs == 0 || args.steps == 0 || !(s.is_finite() && s > 0.0) {
@@ -73,10 +68,10 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         leaks = leaks + nonfinite(obs.clone()) + nonfinite(step.reward);
         if k == warm {
             env.sim.gpu.sync()?;
-            (rss_start, gpu_start) = (rss_mib(), gpu_mib());
+            (rss_start, gpu_start) = (crate::host::resident_mib(), gpu_mib());
         }
         if k == args.steps / 2 {
-            rss_mid = rss_mib();
+            rss_mid = crate::host::resident_mib();
         }
         bar.set_position(k as u64);
         if bar.is_hidden() && k % (args.steps / 10).max(1) == 0 && !args.json {
@@ -86,7 +81,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let leaks = leaks.into_scalar::<i64>();
     let seconds = t0.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let (env_steps, resets, rss_end, gpu_end) = (args.envs * args.steps, env.nonfinite_count()?, rss_mib(), gpu_mib());
+    let (env_steps, resets, rss_end, gpu_end) = (args.envs * args.steps, env.nonfinite_count()?, crate::host::resident_mib(), gpu_mib());
     let adapter = &env.sim.gpu.adapter;
     if args.json {
         let doc = json!({

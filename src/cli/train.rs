@@ -203,7 +203,7 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
     // The buffer is allocated whole: refuse one the networks' device cannot hold before trying.
     let (need, images) = Buffer::size(b.buffer_steps * b.num_envs, env.image_shape(), &nn);
     let (room, what) = if on_cpu {
-        (super::proc_kib("/proc/meminfo", "MemAvailable").map_or(u64::MAX, |k| k * 1024), "the memory this machine has available")
+        (crate::host::available_bytes().unwrap_or(u64::MAX), "the memory this machine has available")
     } else {
         (gpu.limits.max_buffer_size, "this GPU's largest buffer")
     };

@@ -178,6 +178,9 @@ impl<E: VecEnv> Runner<E> {
         w.scalar("Perf/total_fps", it, fps as f32)?;
         w.scalar("Perf/collection_time", it, collection as f32)?;
         w.scalar("Perf/learning_time", it, learning as f32)?;
+        if let Some(mib) = crate::host::resident_mib() {
+            w.scalar("Perf/resident_mib", it, mib as f32)?; // memory that grows over a run shows here
+        }
         let mut episode = String::new();
         if count > 0.0 {
             let (len, ret) = (read(ep.length) / count, read(ep.ret) / count);
