@@ -44,7 +44,7 @@ impl Encoder {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (conv, norm)| relu(norm.forward(conv.forward(x))));
+        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (conv, norm)| relu(batch_norm(norm, conv.forward(x))));
         self.pool.forward(x).flatten(1, 3) // (n, channels * pool^2)
     }
 }
@@ -247,6 +247,31 @@ impl Buffer {
     }
 }
 
+/// `norm.forward(x)`, whose training path computes the batch statistics as means over the
+/// contiguous pixels, then over the batch: Burn's op swaps the batch and channel axes first, which
+/// copies the whole activation (twice forward, twice backward). Without the copies a 1000-sample
+/// update took 5.25 s instead of 5.69 s on 2 cores (bench bc, alternated twice).
+fn batch_norm(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
+    if !(x.device().is_autodiff() && norm.training.is_enabled()) {
+        return norm.forward(x);
+    }
+    let [n, c, h, w] = x.dims();
+    let flat = x.reshape([n, c, h * w]);
+    let mean = flat.clone().mean_dim(2).mean_dim(0); // (1, c, 1)
+    let centred = flat - mean.clone();
+    let var = centred.clone().square().mean_dim(2).mean_dim(0); // biased, as Burn's
+    let scale = (var.clone() + norm.epsilon).sqrt().recip() * norm.gamma.val().reshape([1, c, 1]);
+    let out = centred * scale + norm.beta.val().reshape([1, c, 1]);
+    let m = norm.momentum;
+    let running = |state: &burn::module::RunningState<Tensor<1>>, batch: Tensor<3>| {
+        let old = state.value_sync().to_device(&batch.device());
+        state.update((old.mul_scalar(1.0 - m) + batch.detach().reshape([c]).mul_scalar(m)).detach());
+    };
+    running(&norm.running_mean, mean);
+    running(&norm.running_var, var);
+    out.reshape([n, c, h, w])
+}
+
 /// The pose head's loss: MSE of the position plus mean(1 - |<q_pred, q>|) of the normalised
 /// quaternions (the sign of a quaternion does not matter).
 pub fn pose_loss(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
@@ -312,6 +337,25 @@ impl Bc {
 mod tests {
     use super::*;
     use burn::tensor::{Distribution, TensorData};
+
+    #[test]
+    fn batch_norm_matches_burns_forward_gradients_and_running_statistics() {
+        let dev = Device::flex().autodiff();
+        let (ours, burns) = (BatchNormConfig::new(3).init(&dev), BatchNormConfig::new(3).init(&dev));
+        let x = Tensor::<4>::random([5, 3, 4, 6], Distribution::Normal(0.7, 2.0), &dev).require_grad();
+        let weight = Tensor::<4>::random([5, 3, 4, 6], Distribution::Uniform(-1.0, 1.0), &dev);
+        let grads = |out: Tensor<4>| (out * weight.clone()).sum().backward();
+        let (ga, gb) = (grads(batch_norm(&ours, x.clone())), grads(burns.forward(x.clone())));
+        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+            assert!(a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4 * (1.0 + q.abs())), "{what}: {a:?} vs {b:?}");
+        };
+        close(vals(batch_norm(&ours, x.clone()).without_autodiff()), vals(burns.forward(x.clone()).without_autodiff()), "output");
+        close(vals(x.grad(&ga).unwrap()), vals(x.grad(&gb).unwrap()), "input gradient");
+        close(vals(ours.gamma.val().grad(&ga).unwrap()), vals(burns.gamma.val().grad(&gb).unwrap()), "gamma gradient");
+        close(vals(ours.beta.val().grad(&ga).unwrap()), vals(burns.beta.val().grad(&gb).unwrap()), "beta gradient");
+        close(vals(ours.running_mean.value().without_autodiff()), vals(burns.running_mean.value().without_autodiff()), "running mean");
+        close(vals(ours.running_var.value().without_autodiff()), vals(burns.running_var.value().without_autodiff()), "running variance");
+    }
 
     fn t2(v: &[f32], shape: [usize; 2]) -> Tensor<2> {
         Tensor::from_data(TensorData::new(v.to_vec(), shape), &Device::flex())
