@@ -25,7 +25,7 @@ fn tmp(name: &str) -> PathBuf {
 fn kill_and_resume(stage: &str, cfg: &Path, logs: &Path, prefix: &str, rounds: usize, wait: f32, seed: u64) -> usize {
     let dir = logs.join(format!("grasp_{stage}"));
     let mut rng = Rng(seed);
-    let (mut torn, mut newest) = (0, None);
+    let (mut torn, mut newest): (usize, Option<(usize, PathBuf)>) = (0, None);
     for round in 0..rounds {
         let log = logs.with_extension(format!("round{round}.log"));
         let mut child = bin()
@@ -38,7 +38,7 @@ fn kill_and_resume(stage: &str, cfg: &Path, logs: &Path, prefix: &str, rounds: u
             .spawn()
             .unwrap();
         let t0 = std::time::Instant::now();
-        while checkpoint::list(&dir, prefix).pop().map(|c| c.0) == newest.as_ref().map(|c: &(usize, PathBuf)| c.0) {
+        while checkpoint::list(&dir, prefix).pop() == newest {
             assert!(t0.elapsed() < Duration::from_secs(300) && child.try_wait().unwrap().is_none(), "round {round}: no new checkpoint");
             std::thread::sleep(Duration::from_millis(20));
         }
@@ -46,11 +46,8 @@ fn kill_and_resume(stage: &str, cfg: &Path, logs: &Path, prefix: &str, rounds: u
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
         let said = std::fs::read_to_string(&log).unwrap();
-        match newest {
-            Some((iter, ref path)) => {
-                let p: &PathBuf = path;
-                assert!(said.contains(&format!("resuming from {} (iteration {iter}", p.display())), "round {round}: {said}");
-            }
+        match &newest {
+            Some((iter, path)) => assert!(said.contains(&format!("resuming from {} (iteration {iter}", path.display())), "round {round}: {said}"),
             None => assert!(said.contains("--resume: no checkpoint"), "round {round}: {said}"),
         }
         torn += std::fs::read_dir(&dir).map_or(0, |d| d.flatten().filter(|e| e.path().extension().is_some_and(|x| x == "partial")).count());

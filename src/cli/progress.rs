@@ -2,9 +2,8 @@
 //! own ETA) kept under the per-iteration lines; off a terminal (a log file, CI), one plain line per
 //! iteration with its progress. Other long work (evaluation, soak, benchmarks): a bar of steps.
 
-use crate::rl::runner::{Report, plain_line};
-use indicatif::{FormattedDuration, ProgressBar, ProgressStyle};
-use std::time::Duration;
+use crate::rl::runner::{Report, hms, plain_line};
+use indicatif::{ProgressBar, ProgressStyle};
 
 /// A bar of `len` steps named `prefix` on stderr, hidden where stderr is no terminal.
 pub fn steps(len: usize, prefix: &str) -> ProgressBar {
@@ -33,7 +32,7 @@ impl Report for Progress {
         }
         self.0.suspend(|| println!("{iteration}/{until} | {summary}"));
         // The loop's ETA, not the bar's mean rate: stage 2's update grows with its buffer.
-        self.0.set_message(FormattedDuration(Duration::from_secs_f64(eta_s.max(0.0))).to_string());
+        self.0.set_message(hms(eta_s).to_string());
         self.0.set_position(iteration as u64);
     }
 

@@ -201,15 +201,16 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
     let (num_obs, num_actions) = (env.obs_groups()[0].1, env.num_actions());
     let teacher = checkpoint::load_teacher(&teacher_path, &teacher_cfg, num_obs, num_actions, &nn).map_err(InputError::wrap)?.actor;
     // The buffer is allocated whole: refuse one the networks' device cannot hold before trying.
-    let (need, images) = Buffer::size(b.buffer_steps * b.num_envs, env.image_shape(), &nn);
-    let (room, what) = if on_cpu {
-        (crate::host::available_bytes().unwrap_or(u64::MAX), "the memory this machine has available")
+    // On the CPU the whole buffer must fit the memory left; on a GPU its images tensor one buffer.
+    let (whole, images) = Buffer::size(b.buffer_steps * b.num_envs, env.image_shape(), &nn);
+    let (need, room, what) = if on_cpu {
+        (whole, crate::host::available_bytes().unwrap_or(u64::MAX), "the memory this machine has available")
     } else {
-        (gpu.limits.max_buffer_size, "this GPU's largest buffer")
+        (images, gpu.limits.max_buffer_size, "this GPU's largest buffer")
     };
-    if (if on_cpu { need } else { images }) > room {
+    if need > room {
         let gib = |x: u64| x as f64 / (1u64 << 30) as f64;
-        let msg = format!("the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B", b.buffer_steps * b.num_envs, gib(need), gib(room));
+        let msg = format!("the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B", b.buffer_steps * b.num_envs, gib(whole), gib(room));
         return Err(InputError::msg(msg));
     }
     let bc = Bc::new(b, &nn);

@@ -83,6 +83,11 @@ impl Gpu {
         Ok(Gpu { device: burn::tensor::Device::from(wgpu_device), client: cube.client(), cube, adapter: info, limits })
     }
 
+    /// The largest buffer a kernel can bind (the smaller of the binding and the buffer limits).
+    pub fn max_binding_bytes(&self) -> u64 {
+        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+    }
+
     /// Bytes of device memory reserved by the device's allocator (our buffers and Burn's tensors).
     pub fn memory_reserved(&self) -> u64 {
         self.client.memory_report(cubecl::MemoryScope::Device).usage().bytes_reserved

@@ -125,17 +125,21 @@ fn material_rgba(robot: &urdf_rs::Robot, m: Option<&urdf_rs::Material>) -> [f32;
     own.or_else(named).map_or(DEFAULT_RGBA, |c| c.rgba.0.map(|x| x as f32))
 }
 
-/// URDF rpy (fixed axes X, then Y, then Z): q = qz(yaw) qy(pitch) qx(roll), as (w, x, y, z).
-fn quat_from_rpy([roll, pitch, yaw]: [f64; 3]) -> [f64; 4] {
-    let q = DQuat::from_euler(EulerRot::ZYX, yaw, pitch, roll);
+/// URDF rpy (fixed axes X, then Y, then Z): q = qz(yaw) qy(pitch) qx(roll).
+fn rpy_rotation([roll, pitch, yaw]: [f64; 3]) -> DQuat {
+    DQuat::from_euler(EulerRot::ZYX, yaw, pitch, roll)
+}
+
+/// The rpy rotation as the model stores it: (w, x, y, z).
+fn quat_from_rpy(rpy: [f64; 3]) -> [f64; 4] {
+    let q = rpy_rotation(rpy);
     [q.w, q.x, q.y, q.z]
 }
 
 /// An inertia (ixx, iyy, izz, ixy, ixz, iyz) given in a frame turned by rpy, in the link's frame:
 /// R I R^T, same packing.
 fn rotate_inertia(rpy: [f64; 3], [ixx, iyy, izz, ixy, ixz, iyz]: [f64; 6]) -> [f64; 6] {
-    let [w, x, y, z] = quat_from_rpy(rpy);
-    let r = DMat3::from_quat(DQuat::from_xyzw(x, y, z, w));
+    let r = DMat3::from_quat(rpy_rotation(rpy));
     let o = r * DMat3::from_cols(DVec3::new(ixx, ixy, ixz), DVec3::new(ixy, iyy, iyz), DVec3::new(ixz, iyz, izz)) * r.transpose();
     [o.x_axis.x, o.y_axis.y, o.z_axis.z, o.y_axis.x, o.z_axis.x, o.z_axis.y]
 }
@@ -155,8 +159,7 @@ mod tests {
         let q = quat_from_rpy([-FRAC_PI_2, 0.0, 0.0]);
         assert!(close(&q, &[FRAC_1_SQRT_2, -FRAC_1_SQRT_2, 0.0, 0.0]), "{q:?}");
         // pitch then yaw about the fixed axes: R = Rz Ry, so x goes to Rz (Ry x) = -z
-        let [w, x, y, z] = quat_from_rpy([0.0, FRAC_PI_2, FRAC_PI_2]);
-        let v = DQuat::from_xyzw(x, y, z, w) * DVec3::X;
+        let v = rpy_rotation([0.0, FRAC_PI_2, FRAC_PI_2]) * DVec3::X;
         assert!(close(&v.to_array(), &[0.0, 0.0, -1.0]), "{v:?}");
     }
 

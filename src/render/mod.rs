@@ -118,7 +118,7 @@ impl Renderer {
         // dispatch dimension counts.
         let view_bytes = 3 * (w * h) as u64 * 4;
         let limits = &self.gpu.limits;
-        let max_bytes = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let max_bytes = self.gpu.max_binding_bytes();
         let fit = (max_bytes / view_bytes).min(limits.max_compute_workgroups_per_dimension as u64 / tiles as u64);
         let per_launch = (max_views.map_or(fit, |m| fit.min(m as u64)) as usize / cams.len()) * cams.len();
         if per_launch == 0 {

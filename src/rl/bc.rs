@@ -209,9 +209,10 @@ impl Buffer {
     /// bytes, then a checksum), so that a resumed run keeps its experience.
     pub fn save(&self, path: &Path, iteration: usize) -> Result<()> {
         let h = BufferHeader { capacity: self.capacity, image: self.image, dtype: format!("{:?}", self.dtype), len: self.len, next: self.next, iteration };
-        let raw = |t: &Tensor<2>| t.clone().into_data().as_bytes().to_vec();
-        let blocks = [serde_json::to_vec(&h)?, raw(&self.images), raw(&self.hand), raw(&self.box_pose), raw(&self.teacher)];
-        super::checkpoint::write_file(path, BUFFER_MAGIC, &blocks.iter().map(|b| b.as_slice()).collect::<Vec<_>>())
+        let raw = |t: &Tensor<2>| t.clone().into_data().into_bytes();
+        let (header, tensors) = (serde_json::to_vec(&h)?, [raw(&self.images), raw(&self.hand), raw(&self.box_pose), raw(&self.teacher)]);
+        let blocks: Vec<&[u8]> = std::iter::once(header.as_slice()).chain(tensors.iter().map(|b| &b[..])).collect();
+        super::checkpoint::write_file(path, BUFFER_MAGIC, &blocks)
     }
 
     /// Restores what `save` wrote, if it was made for this buffer's capacity, image shape and dtype;

@@ -231,9 +231,7 @@ impl<E: VisionEnv> Distiller<E> {
                 t.scalar("Perf/collection_time", it, collection as f32)?;
                 t.scalar("Perf/update_time", it, update as f32)?;
                 t.scalar("Perf/total_fps", it, (steps as f64 / (collection + update)) as f32)?;
-                if let Some(mib) = crate::host::resident_mib() {
-                    t.scalar("Perf/resident_mib", it, mib as f32)?;
-                }
+                t.resident_memory(it)?;
                 t.scalar("Train/student_action_fraction", it, w.student_steps / w.steps)?;
                 if w.episodes > 0.0 {
                     t.scalar("Train/mean_reward", it, w.episode_return / w.episodes)?;

@@ -55,10 +55,14 @@ pub trait Report {
     fn note(&mut self, line: &str);
 }
 
+/// Seconds as h:m:s ("00:25:12", "1d 09:03:44").
+pub fn hms(seconds: f64) -> indicatif::FormattedDuration {
+    indicatif::FormattedDuration(std::time::Duration::from_secs_f64(seconds.max(0.0)))
+}
+
 /// The iteration's line as plain text, progress included: "12/300 | <summary> | elapsed 00:01:03 ETA 00:25:12".
 pub fn plain_line(iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) -> String {
-    let t = |s: f64| indicatif::FormattedDuration(std::time::Duration::from_secs_f64(s.max(0.0)));
-    format!("{iteration}/{until} | {summary} | elapsed {} ETA {}", t(elapsed_s), t(eta_s))
+    format!("{iteration}/{until} | {summary} | elapsed {} ETA {}", hms(elapsed_s), hms(eta_s))
 }
 
 /// A closure gets every line as plain text.
@@ -160,7 +164,6 @@ impl<E: VecEnv> Runner<E> {
         Ok(())
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn log_iteration(&mut self, s: &UpdateStats, ep: Episodes, steps: u64, collection: f64, learning: f64) -> Result<String> {
         let it = self.iteration as i64;
         let read = |t: Tensor<1>| t.into_scalar::<f32>();
@@ -178,9 +181,7 @@ impl<E: VecEnv> Runner<E> {
         w.scalar("Perf/total_fps", it, fps as f32)?;
         w.scalar("Perf/collection_time", it, collection as f32)?;
         w.scalar("Perf/learning_time", it, learning as f32)?;
-        if let Some(mib) = crate::host::resident_mib() {
-            w.scalar("Perf/resident_mib", it, mib as f32)?; // memory that grows over a run shows here
-        }
+        w.resident_memory(it)?;
         let mut episode = String::new();
         if count > 0.0 {
             let (len, ret) = (read(ep.length) / count, read(ep.ret) / count);

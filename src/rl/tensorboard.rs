@@ -33,6 +33,12 @@ impl EventWriter {
     }
 
     /// One scalar at `step`.
+    /// Perf/resident_mib, the process's resident memory (where the OS tells it): memory that grows
+    /// over a run shows here.
+    pub fn resident_memory(&mut self, step: i64) -> Result<()> {
+        crate::host::resident_mib().map_or(Ok(()), |mib| self.scalar("Perf/resident_mib", step, mib as f32))
+    }
+
     pub fn scalar(&mut self, tag: &str, step: i64, value: f32) -> Result<()> {
         let mut val = Vec::new();
         bytes_field(&mut val, 1, tag.as_bytes());

@@ -84,8 +84,7 @@ impl Sim {
     pub fn state(&self, n_env: usize) -> Result<State> {
         let max = State::max_envs(self.gpu, &self.model);
         if !(1..=max).contains(&n_env) {
-            let l = &self.gpu.limits;
-            let msg = format!("{n_env} environments: {} holds 1 to {max} (its largest buffer binding is {} bytes)", self.gpu.adapter.name, l.max_storage_buffer_binding_size);
+            let msg = format!("{n_env} environments: {} holds 1 to {max} (its largest buffer binding is {} bytes)", self.gpu.adapter.name, self.gpu.max_binding_bytes());
             return Err(crate::config::InputError::msg(msg));
         }
         Ok(State::new(self.gpu, &self.model, self.free_box, n_env))

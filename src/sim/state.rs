@@ -76,10 +76,8 @@ impl State {
     /// The most environments one state holds on `gpu`: every buffer within the device's largest
     /// binding, every dispatch within one grid dimension.
     pub(super) fn max_envs(gpu: &Gpu, model: &Model) -> usize {
-        let l = &gpu.limits;
-        let binding = (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
         let largest = (efc_len(model.nv) * 4).max(MAX_CON * std::mem::size_of::<Contact>()) as u64;
-        ((binding / largest) as usize).min(l.max_compute_workgroups_per_dimension as usize * crate::gpu::kernel::WORKGROUP as usize)
+        ((gpu.max_binding_bytes() / largest) as usize).min(gpu.limits.max_compute_workgroups_per_dimension as usize * crate::gpu::kernel::WORKGROUP as usize)
     }
 
     pub(super) fn new(gpu: &Gpu, model: &Model, free_box: FreeBox, n_env: usize) -> Self {
