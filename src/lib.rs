@@ -34,3 +34,4 @@ pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;
+pub mod viewer;

@@ -217,3 +217,46 @@ fn a_link_in_front_of_the_box_hides_it() {
     let hidden_px = red(&img[..3 * h * w], w, h).0;
     assert!(hidden_px * 2 < full_px, "{hidden_px} red pixels behind the hand, {full_px} in the open");
 }
+
+#[test]
+fn the_viewers_frame_matches_its_twin_and_the_video_tiles() {
+    use grasp_gpu::render::image::tile_rgb8;
+    use grasp_gpu::viewer::present::{Frame, PresentOpt};
+    let gpu = grasp_gpu::gpu::Gpu::get().unwrap();
+    let mut rng = Rng(11);
+    // 5 views of 2 cameras of 24 x 16. The rasterizer writes multiples of 1 / 255 (its colours are
+    // 8-bit), where the 8-bit roundings of GPU and host agree exactly; values beyond [0, 1] clamp.
+    let (w, h, n, cams) = (24u32, 16u32, 5u32, 2u32);
+    let image: Vec<f32> = (0..n * 3 * cams * w * h).map(|_| rng.uniform(-20.0, 275.0).round() / 255.0).collect();
+    let handle = gpu.upload(&image);
+    let layouts = [
+        PresentOpt::fit(n, cams, w, h, 3, 144, 32, false, [0.1, 0.2, 0.3]), // 1:1, an empty cell
+        PresentOpt::fit(n, cams, w, h, 2, 301, 203, true, [0.5, 0.0, 1.0]), // enlarged 2.1x, letterboxed
+        PresentOpt::fit(n, cams, w, h, 5, 90, 70, false, [0.0; 3]),         // shrunk
+    ];
+    for opt in layouts {
+        let frame = Frame::new(gpu, opt);
+        frame.draw(gpu, &handle);
+        let got: Vec<u32> = gpu.read(&frame.pixels).unwrap();
+        let want = cpu::present::present(&opt, &image);
+        assert_eq!(got.len(), want.len());
+        let bad: Vec<(usize, u32, u32)> = (0..got.len()).filter(|&i| got[i] != want[i]).map(|i| (i, got[i], want[i])).take(5).collect();
+        assert!(bad.is_empty(), "{opt:?}: (pixel, gpu, twin) {bad:x?}");
+    }
+    // At 1:1 the frame's bytes are the video's tiles (the PNG and MP4 path), camera t % 2 of view t / 2.
+    let opt = layouts[0];
+    let frame = Frame::new(gpu, opt);
+    frame.draw(gpu, &handle);
+    let got: Vec<u32> = gpu.read(&frame.pixels).unwrap();
+    let plane = (w * h) as usize;
+    let (rgb, tw, th) = tile_rgb8(10, 6, w as usize, h as usize, 1, |t| &image[(t / 2 * 6 + 3 * (t % 2)) * plane..][..3 * plane]);
+    assert_eq!((tw, th), (144, 32));
+    for y in 0..th {
+        for x in 0..tw {
+            let p = got[y * opt.row as usize + x].to_le_bytes();
+            let inside = (y / h as usize) * 3 + x / (2 * w as usize) < n as usize;
+            let want = if inside { &rgb[3 * (y * tw + x)..][..3] } else { &[26u8, 51, 77][..] };
+            assert_eq!(&p[..3], want, "pixel ({x}, {y})");
+        }
+    }
+}

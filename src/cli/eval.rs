@@ -27,6 +27,21 @@ pub struct Args {
     /// rl: the PPO teacher on privileged state; bc: the vision student.
     #[arg(long, value_enum)]
     pub stage: Stage,
+    #[command(flatten)]
+    pub source: Source,
+    /// Write MP4 videos of the scene camera and of the student's cameras into the log folder.
+    #[arg(long)]
+    pub record: bool,
+    /// Videos are NAME_scene.mp4, NAME_left.mp4, NAME_right.mp4 (relative to the log folder).
+    #[arg(long, default_value = "eval")]
+    pub video_path: PathBuf,
+    #[command(flatten)]
+    pub window: WindowArgs,
+}
+
+/// Which trained policy, on how many environments (eval and view).
+#[derive(clap::Args, Debug)]
+pub struct Source {
     /// Experiment name: reads logs/<NAME>_<stage> (default: ppo.experiment, "grasp").
     #[arg(short = 'e', long)]
     pub exp_name: Option<String>,
@@ -40,18 +55,30 @@ pub struct Args {
     /// (.pt); its folder's config.toml applies if there is one (default: the newest in the log folder).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
-    /// Write MP4 videos of the scene camera and of the student's cameras into the log folder.
-    #[arg(long)]
-    pub record: bool,
-    /// Videos are NAME_scene.mp4, NAME_left.mp4, NAME_right.mp4 (relative to the log folder).
-    #[arg(long, default_value = "eval")]
-    pub video_path: PathBuf,
     /// Where the networks run (as for train).
     #[arg(long, value_enum, default_value_t = NnDevice::Auto)]
     pub nn_device: NnDevice,
     /// Parent folder of the log folders.
     #[arg(long, default_value = "logs")]
     pub logs: PathBuf,
+}
+
+/// The live viewer (eval and view).
+#[derive(clap::Args, Debug)]
+pub struct WindowArgs {
+    /// No window, even where a display exists.
+    #[arg(long)]
+    pub headless: bool,
+    /// Pace of the viewer: this many times real time (1: 1 / sim.dt control steps per second).
+    #[arg(long, default_value_t = 1.0, value_parser = positive)]
+    pub speed: f64,
+}
+
+pub(super) fn positive(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("{s:?} is not a positive number")),
+    }
 }
 
 /// eval.json (documented in docs/eval.md; keep it compatible).
@@ -118,39 +145,39 @@ struct VideoReport {
 }
 
 /// The log folder's configuration and checkpoint, checked before anything runs or is written.
-struct Inputs {
-    cfg: Config,
-    checkpoint: PathBuf,
-    dir: PathBuf,
-    n_env: usize,
+pub(super) struct Inputs {
+    pub cfg: Config,
+    pub checkpoint: PathBuf,
+    pub dir: PathBuf,
+    pub n_env: usize,
 }
 
 fn input(msg: String) -> anyhow::Error {
     InputError::msg(msg)
 }
 
-fn inputs(base: &Config, args: &Args) -> Result<Inputs> {
+pub(super) fn inputs(base: &Config, stage: Stage, args: &Source) -> Result<Inputs> {
     let exp = args.exp_name.clone().unwrap_or_else(|| base.ppo.experiment.clone());
-    let dir = args.logs.join(format!("{exp}_{}", args.stage.name()));
+    let dir = args.logs.join(format!("{exp}_{}", stage.name()));
     let (ckpt, saved) = match &args.checkpoint {
         Some(f) => {
             if !f.is_file() {
                 return Err(input(format!("checkpoint {} not found", f.display())));
             }
-            if args.stage == Stage::Bc && import::is_pytorch(f) {
+            if stage == Stage::Bc && import::is_pytorch(f) {
                 return Err(input(format!("{}: a PyTorch checkpoint holds a teacher; --stage bc evaluates a student (checkpoint_<iter>.ckpt)", f.display())));
             }
             (f.clone(), f.parent().unwrap_or(Path::new(".")).join("config.toml"))
         }
         None => {
             if !dir.is_dir() {
-                return Err(input(format!("no log folder {}: train first (grasp-gpu train --stage {}) or pass --checkpoint FILE", dir.display(), args.stage.name())));
+                return Err(input(format!("no log folder {}: train first (grasp-gpu train --stage {}) or pass --checkpoint FILE", dir.display(), stage.name())));
             }
             let saved = dir.join("config.toml");
             if !saved.is_file() {
                 return Err(input(format!("{} has no saved config.toml: evaluation runs the configuration training saved", dir.display())));
             }
-            let prefix = args.stage.checkpoints();
+            let prefix = stage.checkpoints();
             let Some((_, newest)) = checkpoint::list(&dir, prefix).pop() else {
                 return Err(input(format!("no checkpoint ({prefix}_<iter>.ckpt) in {}", dir.display())));
             };
@@ -172,13 +199,6 @@ fn inputs(base: &Config, args: &Args) -> Result<Inputs> {
     if n_env == 0 {
         return Err(input("-B/--num-envs must be at least 1".into()));
     }
-    if args.record {
-        let prefix = dir.join(&args.video_path);
-        let folder = prefix.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        if folder != dir && !writable(folder) {
-            return Err(input(format!("--video-path {}: cannot write into {}", args.video_path.display(), folder.display())));
-        }
-    }
     Ok(Inputs { cfg, checkpoint: ckpt, dir, n_env })
 }
 
@@ -192,13 +212,13 @@ fn writable(dir: &Path) -> bool {
 
 /// The evaluated policy: the teacher's actor on the privileged observations, or the student on
 /// what its cameras see.
-enum Policy {
+pub(super) enum Policy {
     Teacher(Mlp),
     Student(Student, Cameras),
 }
 
 impl Policy {
-    fn load(inp: &Inputs, stage: Stage, env: &GraspEnv, dev: &Device) -> Result<Self> {
+    pub fn load(inp: &Inputs, stage: Stage, env: &GraspEnv, dev: &Device) -> Result<Self> {
         let cfg = &inp.cfg;
         match stage {
             Stage::Rl => Ok(Policy::Teacher(checkpoint::load_teacher(&inp.checkpoint, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), dev)?.actor)),
@@ -213,7 +233,7 @@ impl Policy {
 
     /// The deterministic action (the teacher's mean; the student in inference mode) for the state
     /// `obs` describes.
-    fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> Tensor<2> {
+    pub fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> Tensor<2> {
         match self {
             Policy::Teacher(actor) => actor.forward(obs.to_device(dev)),
             Policy::Student(student, cams) => {
@@ -310,13 +330,140 @@ fn turned_deg(a: &[f32], b: &[f32]) -> f32 {
     quat([a[0], a[1], a[2], a[3]]).angle_between(quat([b[0], b[1], b[2], b[3]])).to_degrees()
 }
 
+
+/// An evaluation in progress: the policy's episode, then the script, one control step at a time, so
+/// that the viewer can pace it (headless, it simply runs to the end).
+struct Evaluation {
+    stage: Stage,
+    env: GraspEnv,
+    policy: Policy,
+    nn: Device,
+    script: Script,
+    recorder: Option<Recorder>,
+    policy_steps: usize,
+    total: usize,
+    /// Control steps done (policy, then scripted).
+    k: usize,
+    obs: Tensor<2>,
+    /// Every environment after reset, and at the end of each phase so far.
+    start: Vec<Snapshot>,
+    ends: Vec<Vec<Snapshot>>,
+    reached: Vec<[f32; 7]>,
+    bar: indicatif::ProgressBar,
+    t0: Instant,
+}
+
+impl Evaluation {
+    /// Resets every environment and starts at step 0.
+    fn begin(&mut self) -> Result<()> {
+        self.obs = self.env.reset(false)?.get("policy").context("no policy observations")?.clone();
+        self.start = snapshot(&self.env.sim, &self.env.state, &self.env.opt)?;
+        self.ends.clear();
+        self.k = 0;
+        self.bar.set_position(0);
+        self.bar.set_prefix(Phase::Policy.name());
+        Ok(())
+    }
+
+    fn phase(&self) -> Phase {
+        match self.k.checked_sub(self.policy_steps) {
+            None => Phase::Policy,
+            Some(j) => self.script.phase(j.min(self.script.cfg.script_steps - 1)),
+        }
+    }
+
+    /// Off a terminal the bar is hidden: one line per phase instead.
+    fn phase_done(&self, phase: Phase) {
+        if self.bar.is_hidden() {
+            eprintln!("{} done: {}/{} steps, {:.1} s", phase.name(), self.k + 1, self.total, self.t0.elapsed().as_secs_f64());
+        }
+    }
+
+    fn snapshot(&self) -> Result<Vec<Snapshot>> {
+        snapshot(&self.env.sim, &self.env.state, &self.env.opt)
+    }
+
+    fn step_once(&mut self) -> Result<()> {
+        let k = self.k;
+        if let Some(r) = self.recorder.as_mut() {
+            r.frame(&self.env, k)?;
+        }
+        if k < self.policy_steps {
+            let action = self.policy.act(&self.env, self.obs.clone(), &self.nn);
+            let gpu = self.env.sim.gpu;
+            self.obs = self.env.step(action.to_device(&gpu.device))?.obs.get("policy").context("no policy observations")?.clone();
+            if k + 1 == self.policy_steps {
+                self.ends.push(self.snapshot()?);
+                self.reached = self.ends[0].iter().map(|s| s.hand).collect();
+                self.phase_done(Phase::Policy);
+            }
+        } else {
+            let j = k - self.policy_steps;
+            let phase = self.script.phase(j);
+            self.bar.set_prefix(phase.name());
+            self.script.step(&self.env.sim, &self.env.state, &self.reached, j);
+            if j + 1 == self.script.cfg.script_steps || self.script.phase(j + 1) != phase {
+                self.ends.push(self.snapshot()?);
+                self.phase_done(phase);
+            }
+        }
+        self.k += 1;
+        self.bar.inc(1);
+        Ok(())
+    }
+
+    /// Boxes lifted so far: none before the lift phase, the boxes up during it, then the result.
+    fn lifted(&self) -> Result<usize> {
+        let count = |at: &[Snapshot]| self.start.iter().zip(at).filter(|(s0, s)| self.script.lifted(s0.box_pose[2], s)).count();
+        Ok(match self.ends.get(2) {
+            Some(end_of_lift) => count(end_of_lift),
+            None if self.phase() == Phase::Lift => count(&self.snapshot()?),
+            None => 0,
+        })
+    }
+}
+
+impl crate::viewer::Show for Evaluation {
+    fn env(&self) -> &GraspEnv {
+        &self.env
+    }
+
+    fn step(&mut self) -> Result<()> {
+        self.step_once()
+    }
+
+    fn done(&self) -> bool {
+        self.k == self.total
+    }
+
+    fn restart(&mut self) -> Result<bool> {
+        if self.recorder.is_some() {
+            eprintln!("viewer: no restart while --record writes the videos");
+            return Ok(false);
+        }
+        self.begin()?;
+        Ok(true)
+    }
+
+    fn status(&self) -> Result<String> {
+        Ok(format!("grasp-gpu eval {} | {} | step {}/{} | lifted {}/{}", self.stage.name(), self.phase().name(), self.k, self.total, self.lifted()?, self.env.state.n_env))
+    }
+}
+
 pub fn run(base: &Config, args: &Args) -> Result<()> {
-    let inp = inputs(base, args)?;
+    let inp = inputs(base, args.stage, &args.source)?;
+    if args.record {
+        let prefix = inp.dir.join(&args.video_path);
+        let folder = prefix.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if folder != inp.dir && !writable(folder) {
+            return Err(input(format!("--video-path {}: cannot write into {}", args.video_path.display(), folder.display())));
+        }
+    }
     let t0 = Instant::now();
     let cfg = &inp.cfg;
-    let mut env = GraspEnv::new(cfg, inp.n_env)?;
+    let env = GraspEnv::new(cfg, inp.n_env)?;
     let gpu = env.sim.gpu;
-    let (nn, on_cpu) = args.nn_device.pick(gpu);
+    let (nn, on_cpu) = args.source.nn_device.pick(gpu);
     let policy = Policy::load(&inp, args.stage, &env, &nn).map_err(InputError::wrap)?;
     std::fs::create_dir_all(&inp.dir).with_context(|| format!("cannot create {}", inp.dir.display()))?;
     let script = Script::new(&cfg.eval);
@@ -331,43 +478,28 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         gpu.adapter.name,
         if on_cpu { "the CPU (Burn flex)" } else { "the GPU" }
     );
-    let mut recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
+    let recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
+    let obs = Tensor::zeros([1, 1], &gpu.device);
     let bar = super::progress::steps(total, Phase::Policy.name());
-    // Off a terminal the bar is hidden: one line per phase instead.
-    let phase_done = |phase: Phase, k: usize| {
-        if bar.is_hidden() {
-            eprintln!("{} done: {k}/{total} steps, {:.1} s", phase.name(), t0.elapsed().as_secs_f64());
+    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, start: vec![], ends: vec![], reached: vec![], bar, t0 };
+    ev.begin()?;
+    match (!args.window.headless).then(crate::viewer::display) {
+        Some(Ok(el)) => {
+            let shown = crate::viewer::run(el, &mut ev, cfg, crate::viewer::Options { speed: args.window.speed, shots: inp.dir.clone() })?;
+            eprintln!("{}", shown.describe(cfg.sim.dt));
+            if shown.closed {
+                eprintln!("viewer closed at step {}/{total}: the evaluation goes on without it", ev.k);
+            }
         }
-    };
-
-    let mut obs = env.reset(false)?.get("policy").context("no policy observations")?.clone();
-    let start = snapshot(&env.sim, &env.state, &env.opt)?;
-    for k in 0..policy_steps {
-        if let Some(r) = recorder.as_mut() {
-            r.frame(&env, k)?;
-        }
-        let action = policy.act(&env, obs, &nn);
-        obs = env.step(action.to_device(&gpu.device))?.obs.get("policy").context("no policy observations")?.clone();
-        bar.inc(1);
+        Some(Err(why)) => eprintln!("{why}: evaluating without the viewer (--headless says nothing)"),
+        None => {}
     }
-    let mut ends: Vec<Vec<Snapshot>> = vec![snapshot(&env.sim, &env.state, &env.opt)?];
-    phase_done(Phase::Policy, policy_steps);
-    let reached: Vec<[f32; 7]> = ends[0].iter().map(|s| s.hand).collect();
-    for k in 0..cfg.eval.script_steps {
-        if let Some(r) = recorder.as_mut() {
-            r.frame(&env, policy_steps + k)?;
-        }
-        let phase = script.phase(k);
-        bar.set_prefix(phase.name());
-        script.step(&env.sim, &env.state, &reached, k);
-        bar.inc(1);
-        if k + 1 == cfg.eval.script_steps || script.phase(k + 1) != phase {
-            ends.push(snapshot(&env.sim, &env.state, &env.opt)?);
-            phase_done(phase, policy_steps + k + 1);
-        }
+    while ev.k < total {
+        ev.step_once()?;
     }
-    bar.finish_and_clear();
+    ev.bar.finish_and_clear();
 
+    let Evaluation { env, script, start, ends, recorder, .. } = ev;
     let envs: Vec<EnvReport> = (0..inp.n_env)
         .map(|i| {
             let (s0, pol, lift) = (&start[i], &ends[0][i], &ends[2][i]);

@@ -8,6 +8,7 @@ mod render;
 pub mod soak;
 pub mod trace;
 mod train;
+mod view;
 
 pub use crate::config::InputError;
 use clap::{Parser, Subcommand};
@@ -40,8 +41,12 @@ pub enum Command {
     /// student distilled from it.
     Train(train::Args),
     /// Evaluate a trained policy: its episode, then the scripted grasp-and-lift; success rate,
-    /// eval.json and (--record) MP4 videos in the log folder.
+    /// eval.json and (--record) MP4 videos in the log folder. Where a display exists, a window shows
+    /// it live (--headless: none).
     Eval(eval::Args),
+    /// Show the scene live in a window, driven by no policy, the teacher or the student (keys and
+    /// mouse as in eval's viewer).
+    View(view::Args),
     /// Step the grasp task under random (optionally huge) actions and count what went non-finite.
     Soak(soak::Args),
     /// Show the configuration in effect.
@@ -74,6 +79,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Train(args) => train::run(&cfg, args),
         Command::Eval(args) => eval::run(&cfg, args),
         Command::Soak(args) => soak::run(&cfg, args),
+        Command::View(args) => view::run(&cfg, args),
         Command::Config(_) => print_config(&cfg, cli.config.is_some()),
     });
     match result {

@@ -13,6 +13,7 @@ pub mod kinematics;
 pub mod linalg;
 pub mod math;
 pub mod physics;
+pub mod present;
 pub mod raster;
 pub mod rng;
 pub mod solve;

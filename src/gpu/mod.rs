@@ -36,6 +36,17 @@ pub struct Gpu {
     pub client: cubecl::client::Client,
     pub adapter: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
+    /// The wgpu objects themselves (shared with Burn's runtime): the viewer makes its window's
+    /// surface on this instance and copies our images into it on this queue.
+    pub raw: Raw,
+}
+
+#[derive(Clone)]
+pub struct Raw {
+    pub instance: wgpu::Instance,
+    pub adapter: wgpu::Adapter,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
 }
 
 impl Gpu {
@@ -76,11 +87,12 @@ impl Gpu {
             trace: wgpu::Trace::Off,
         }))
         .with_context(|| format!("cannot open GPU device {} ({:?})", info.name, info.backend))?;
+        let raw = Raw { instance: instance.clone(), adapter: adapter.clone(), device: device.clone(), queue: queue.clone() };
         let setup = WgpuSetup { instance, adapter, device, queue, backend: info.backend };
         let options = RuntimeOptions::try_default().map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let wgpu_device = try_init_device(setup, options).map_err(|e| anyhow::anyhow!("Burn cannot use the GPU device: {e:?}"))?;
         let cube = cubecl::Device::Wgpu(wgpu_device.clone());
-        Ok(Gpu { device: burn::tensor::Device::from(wgpu_device), client: cube.client(), cube, adapter: info, limits })
+        Ok(Gpu { device: burn::tensor::Device::from(wgpu_device), client: cube.client(), cube, adapter: info, limits, raw })
     }
 
     /// The largest buffer a kernel can bind (the smaller of the binding and the buffer limits).

@@ -185,6 +185,14 @@ impl Renderer {
 }
 
 impl Views {
+    /// Points the set's cameras elsewhere (same count; sizes as the set was made with).
+    pub fn set_cameras(&mut self, gpu: &Gpu, cams: &[CameraConfig]) {
+        let cams: Vec<Camera> = cams.iter().map(camera).collect();
+        assert_eq!(cams.len(), self.cams.len(), "a view set keeps its number of cameras");
+        gpu.write(&self.cams_buf, &cams);
+        self.cams = cams;
+    }
+
     /// The whole set's pixels on the host, launch parts in order: (views, 3 * cameras, H, W).
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
         let mut out = Vec::with_capacity(self.shape.iter().product());

@@ -6,8 +6,11 @@ use grasp_gpu::model::Model;
 use std::process::{Command, Output};
 
 /// The grasp-gpu binary of this build.
+/// The binary, without a display: no test opens a window unless it gives one (tests/viewer.rs).
 pub fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_grasp-gpu"))
+    let mut c = Command::new(env!("CARGO_BIN_EXE_grasp-gpu"));
+    c.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY");
+    c
 }
 
 pub fn stderr(o: &Output) -> String {
