@@ -261,7 +261,19 @@ impl<'a> App<'a> {
         self.show.step()?;
         self.steps += 1;
         self.dirty = true;
+        if self.steps == 1 {
+            // Its pipelines compile as it runs (half a second on lavapipe): wait for that, then pace.
+            self.gpu.sync()?;
+            self.start_pace();
+        }
         Ok(())
+    }
+
+    /// The pace starts after the first frame and the first step, once their pipelines are made.
+    fn start_pace(&mut self) {
+        self.pace_origin = Instant::now();
+        self.pace_base = self.steps;
+        self.running_s = 0.0;
     }
 
     fn key(&mut self, el: &ActiveEventLoop, key: &Key) -> Result<()> {
@@ -386,9 +398,7 @@ impl<'a> App<'a> {
         }
         self.frames += 1;
         if self.frames == 1 {
-            // The pace starts with the first frame shown, after the pipelines have compiled.
-            self.pace_origin = Instant::now();
-            self.pace_base = self.steps;
+            self.start_pace();
         }
         Ok(())
     }
