@@ -241,28 +241,23 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let (hand, box_pose, teacher) = (r([b, 7]), r([b, 7]), r([b, 6]));
     let sync = || nn.sync().map_err(|e| anyhow::anyhow!("{e:?}"));
     let (warm, updates) = (args.warmup.min(1), args.steps.min(10));
-    let bar = super::progress::steps(warm + 2 * updates, "bc"); // the updates, then the forward passes
+    let bar = super::progress::steps(warm + updates, "bc");
     for _ in 0..warm {
         student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?;
         bar.inc(1);
     }
     sync()?;
-    let t0 = Instant::now();
+    // Each update waits for the device after its forward pass and losses, to time them: the rest
+    // is the backward pass, the clip and Adam.
+    student.profile = true;
+    let (t0, mut forward_s) = (Instant::now(), 0.0);
     for _ in 0..updates {
-        student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?;
+        forward_s += student.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone())?.forward_s.unwrap_or(0.0);
         bar.inc(1);
     }
     sync()?;
     let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
-    // the forward pass and the losses alone (training mode, graph recorded): the rest of an update
-    // is the backward pass, the clip and Adam
-    let t0 = Instant::now();
-    for _ in 0..updates {
-        let (a, p) = student.losses(images.clone(), hand.clone(), box_pose.clone(), teacher.clone());
-        (a + p).try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed: {e:?}"))?;
-        bar.inc(1);
-    }
-    let forward_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
+    let forward_ms = forward_s * 1e3 / updates as f64;
     bar.finish_and_clear();
 
     // Collection, as train --stage bc steps: the views rendered and the hand pose read (VisionEnv),

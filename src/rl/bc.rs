@@ -44,7 +44,13 @@ impl Encoder {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (conv, norm)| relu(batch_norm(norm, conv.forward(x))));
+        // On the CPU our convolution kernels (src/rl/conv.rs), elsewhere Burn's: the same layer.
+        let flex = super::conv::on_flex(&x.device());
+        let conv = |c: &Conv2d, x: Tensor<4>| match (&c.bias, flex) {
+            (Some(b), true) => super::conv::conv3x3(x, c.weight.val(), b.val(), c.stride[0]),
+            _ => c.forward(x),
+        };
+        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (c, norm)| relu(batch_norm(norm, conv(c, x))));
         self.pool.forward(x).flatten(1, 3) // (n, channels * pool^2)
     }
 }
@@ -291,11 +297,13 @@ pub fn dagger(student: Tensor<2>, teacher: Tensor<2>, threshold: f32) -> (Tensor
     (teacher.mask_where(near.expand(student.dims()), student), used)
 }
 
-/// Losses of one update (means over the batch).
+/// Losses of one update (means over the batch), and with `Bc::profile` the seconds its forward
+/// pass and losses took (the rest is the backward pass, the clip and Adam).
 #[derive(Debug, Clone, Copy)]
 pub struct BcStats {
     pub action_loss: f32,
     pub pose_loss: f32,
+    pub forward_s: Option<f64>,
 }
 
 /// The student and its optimizer.
@@ -305,23 +313,33 @@ pub struct Bc {
     pub model: Student,
     pub opt: ModuleOptimizer,
     pub device: Device,
+    /// Wait for the device after the forward pass and time it (`bench bc`; costs a sync).
+    pub profile: bool,
 }
 
 impl Bc {
     pub fn new(cfg: &BcConfig, device: &Device) -> Self {
-        Self { cfg: cfg.clone(), model: Student::new(cfg, &device.clone().autodiff()), opt: adam().init(), device: device.clone() }
+        Self { cfg: cfg.clone(), model: Student::new(cfg, &device.clone().autodiff()), opt: adam().init(), device: device.clone(), profile: false }
     }
 
     /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + the pose
     /// loss of each view, the gradients clipped to `max_grad_norm` before the step.
     pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> anyhow::Result<BcStats> {
+        let t0 = std::time::Instant::now();
         let (action_loss, pose) = self.losses(images, hand, box_pose, teacher);
         let loss = action_loss.clone() + pose.clone();
+        let forward_s = match self.profile {
+            true => {
+                self.device.sync().map_err(|e| anyhow::anyhow!("the networks' device failed: {e:?}"))?;
+                Some(t0.elapsed().as_secs_f64())
+            }
+            false => None,
+        };
         let grads = clip_grad_norm(&self.model, GradientsParams::from_grads(loss.backward(), &self.model), self.cfg.max_grad_norm);
         self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
         // a device that fails (lavapipe runs out of buffer room on large mini-batches) is an error, not a panic
         let read = |t: Tensor<1>| t.detach().without_autodiff().try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed during the student's update: {e:?}"));
-        Ok(BcStats { action_loss: read(action_loss)?, pose_loss: read(pose)? })
+        Ok(BcStats { action_loss: read(action_loss)?, pose_loss: read(pose)?, forward_s })
     }
 
     /// The action and the pose loss of a mini-batch (on `device`), with their autodiff graph.

@@ -4,6 +4,7 @@
 
 pub mod bc;
 pub mod checkpoint;
+pub mod conv;
 pub mod distill;
 pub mod env;
 pub mod import;
