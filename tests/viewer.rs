@@ -2,6 +2,7 @@
 //! it, answers the keys, survives a resize, and ends with the usual summary when `q` is pressed or
 //! the window is closed mid-episode. Skipped, with a message, where Xvfb is not installed
 //! (.ci/run installs it).
+#![cfg(all(unix, not(target_os = "macos")))]
 
 mod common;
 
@@ -155,6 +156,25 @@ impl Screen {
         self.conn.flush().unwrap();
     }
 
+    /// Drags the mouse with `button` held from the window's centre by (dx, dy) pixels in steps, as
+    /// a person does (XTEST: real input events), or turns the wheel (buttons 4, 5) once.
+    fn drag(&self, w: Window, button: u8, dx: i16, dy: i16) {
+        use x11rb::protocol::xtest::ConnectionExt as _;
+        let g = self.conn.get_geometry(w).unwrap().reply().unwrap();
+        let (x0, y0) = (g.x + g.width as i16 / 2, g.y + g.height as i16 / 2);
+        let fake = |kind: u8, detail: u8, x: i16, y: i16| {
+            self.conn.xtest_fake_input(kind, detail, CURRENT_TIME, self.root, x, y, 0).unwrap();
+            self.conn.flush().unwrap();
+            std::thread::sleep(Duration::from_millis(30));
+        };
+        fake(MOTION_NOTIFY_EVENT, 0, x0, y0);
+        fake(BUTTON_PRESS_EVENT, button, 0, 0);
+        for k in 1..=10 {
+            fake(MOTION_NOTIFY_EVENT, 0, x0 + dx * k / 10, y0 + dy * k / 10);
+        }
+        fake(BUTTON_RELEASE_EVENT, button, 0, 0);
+    }
+
     /// What the window shows: (width, height, RGB bytes).
     fn picture(&self, w: Window) -> (u32, u32, Vec<u8>) {
         let g = self.conn.get_geometry(w).unwrap().reply().unwrap();
@@ -266,6 +286,17 @@ fn eval_shows_the_scene_live_and_ends_with_its_summary() {
     colours.sort();
     colours.dedup();
     assert!(colours.len() > 20, "a scene, not a flat fill ({} colours)", colours.len());
+
+    // The mouse moves the camera, paused or not: a drag orbits, the wheel zooms, a right drag pans.
+    let mut before = got.clone();
+    for (button, dx, dy) in [(1u8, 150i16, 40i16), (4, 0, 0), (3, 120, 0)] {
+        scr.drag(w, button, dx, dy);
+        std::thread::sleep(Duration::from_millis(700));
+        let (_, _, now) = scr.picture(w);
+        let changed = now.iter().zip(&before).filter(|(a, b)| a != b).count();
+        assert!(changed > now.len() / 20, "button {button}: the view moved ({changed} bytes changed)");
+        before = now;
+    }
 
     // `c`: the student's two views of each environment, tiled, enlarged to the window (nearest
     // pixel, centred), as the renderer drew them.

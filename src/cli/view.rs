@@ -1,5 +1,5 @@
 //! `grasp-gpu view [--policy none|rl|bc]`: the scene in the viewer without evaluating. Episodes run
-//! on and reset as in training, driven by no policy (zero actions: the hand holds still), the
+//! on and reset as in training, driven by no policy (zero actions), the
 //! teacher, or the student; `c` switches to what the student's cameras see.
 
 use super::InputError;
@@ -14,7 +14,7 @@ use burn::tensor::{Device, Tensor};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
 pub enum Driver {
-    /// Zero actions: the arm holds its reset pose.
+    /// Zero actions.
     None,
     /// The PPO teacher (its newest checkpoint, or --checkpoint).
     Rl,
