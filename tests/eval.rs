@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{Rng, bin, down, rejected, stderr};
+use common::{Rng, bin, down, rejected, stderr, tmp, trained};
 use grasp_gpu::config::Config;
 use grasp_gpu::rl::import::load_rsl_rl;
 use grasp_gpu::rl::nets::ActorCritic;
@@ -13,26 +13,11 @@ use grasp_gpu::task::script::{Script, snapshot};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grasp-gpu-eval-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/rsl_rl")
 }
 
-/// A teacher trained for one iteration (64 environments, a [16] network) in `logs`/grasp_rl.
-fn trained(logs: &Path) -> PathBuf {
-    let cfg = logs.with_extension("toml");
-    std::fs::write(&cfg, "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n").unwrap();
-    let o = bin().args(["train", "--stage", "rl", "--max-iterations", "1", "--config"]).arg(&cfg).arg("--logs").arg(logs).output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    logs.join("grasp_rl")
-}
 
 fn eval(logs: &Path, extra: &[&str]) -> Output {
     bin().args(["eval", "--stage", "rl", "--logs"]).arg(logs).args(extra).output().unwrap()
@@ -98,7 +83,7 @@ fn the_scripted_pick_lifts_boxes_from_a_reached_grasp_pose() {
 
 #[test]
 fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
-    let logs = tmp("logs-eval");
+    let logs = tmp("eval", "logs-eval");
     let dir = trained(&logs);
     let o = eval(&logs, &["-B", "3", "--seed", "4"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -135,7 +120,7 @@ fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
 
 #[test]
 fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
-    let logs = tmp("logs-bad");
+    let logs = tmp("eval", "logs-bad");
     let check = |o: Output, what: &str, says: &str| rejected(&o, what, says);
     check(eval(&logs, &[]), "no log folder", "no log folder");
     check(bin().args(["eval", "--stage", "xyz"]).output().unwrap(), "unknown stage", "xyz");
@@ -199,7 +184,7 @@ fn rsl_rl_checkpoints_of_both_layouts_give_the_generators_outputs_and_evaluate()
         assert!(err < 1e-5, "{file}: actor outputs {err} from torch's");
         let std: Vec<f32> = model.std.val().into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(std, std_want, "{file}: std");
-        let logs = tmp(&format!("logs-{file}"));
+        let logs = tmp("eval", &format!("logs-{file}"));
         let o = eval(&logs, &["-B", "2", "--checkpoint", fixtures().join(file).to_str().unwrap()]);
         assert!(o.status.success(), "{file}: {}", stderr(&o));
         let report = read_json(&logs.join("grasp_rl/eval.json"));
@@ -221,7 +206,7 @@ fn decode(video: &str, frame: Option<(usize, &Path)>) -> Option<serde_json::Valu
 
 #[test]
 fn eval_record_writes_mp4s_that_an_independent_decoder_reads_back() {
-    let logs = tmp("logs-record");
+    let logs = tmp("eval", "logs-record");
     let dir = trained(&logs);
     let o = eval(&logs, &["-B", "2", "--record", "--video-path", "clip"]);
     assert!(o.status.success(), "{}", stderr(&o));

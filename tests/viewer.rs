@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{bin, stderr};
+use common::{bin, stderr, tmp, trained};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -49,22 +49,7 @@ fn xvfb() -> Option<Xvfb> {
     Some(x)
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grasp-gpu-viewer-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
 
-/// A teacher trained for one iteration (64 environments, a [16] network) in `logs`/grasp_rl.
-fn trained(logs: &Path) -> PathBuf {
-    let cfg = logs.with_extension("toml");
-    std::fs::write(&cfg, "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n").unwrap();
-    let o = bin().args(["train", "--stage", "rl", "--max-iterations", "1", "--config"]).arg(&cfg).arg("--logs").arg(logs).output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    logs.join("grasp_rl")
-}
 
 /// `eval` in a window on `x`, its output going to files in `logs`.
 fn eval_in(x: &Xvfb, logs: &Path) -> Child {
@@ -249,14 +234,30 @@ fn saved(png: &Path, logs: &Path) -> (u32, u32, Vec<u8>) {
     read_png(png)
 }
 
-#[test]
-fn eval_shows_the_scene_live_and_ends_with_its_summary() {
-    let Some(x) = xvfb() else { return };
-    let logs = tmp("q");
+/// A trained teacher's `eval` in a window on a private X server. (Fields drop in order: the
+/// connection before its server.)
+struct Run {
+    child: Child,
+    scr: Screen,
+    w: Window,
+    logs: PathBuf,
+    dir: PathBuf,
+    _x: Xvfb,
+}
+
+fn eval_window(name: &str) -> Option<Run> {
+    let x = xvfb()?;
+    let logs = tmp("viewer", name);
     let dir = trained(&logs);
     let mut child = eval_in(&x, &logs);
     let scr = Screen::open(&x);
     let w = scr.find("grasp-gpu eval rl", &mut child, &logs);
+    Some(Run { child, scr, w, logs, dir, _x: x })
+}
+
+#[test]
+fn eval_shows_the_scene_live_and_ends_with_its_summary() {
+    let Some(Run { mut child, scr, w, logs, dir, _x }) = eval_window("q") else { return };
     // It runs: the title's step advances, in the policy's phase.
     let t = scr.wait_title(w, |t| t.contains("| policy |") && step_of(t) >= 10);
     assert!(t.contains("lifted 0/4"), "{t}");
@@ -348,12 +349,7 @@ fn eval_shows_the_scene_live_and_ends_with_its_summary() {
 
 #[test]
 fn closing_the_window_mid_episode_keeps_the_summary() {
-    let Some(x) = xvfb() else { return };
-    let logs = tmp("close");
-    let dir = trained(&logs);
-    let mut child = eval_in(&x, &logs);
-    let scr = Screen::open(&x);
-    let w = scr.find("grasp-gpu eval rl", &mut child, &logs);
+    let Some(Run { mut child, scr, w, logs, dir, _x }) = eval_window("close") else { return };
     scr.wait_title(w, |t| step_of(t) >= 5);
     scr.close(w);
     let status = wait_exit(&mut child, Duration::from_secs(300));
@@ -368,7 +364,7 @@ fn closing_the_window_mid_episode_keeps_the_summary() {
 #[test]
 fn view_runs_the_teacher_until_q() {
     let Some(x) = xvfb() else { return };
-    let logs = tmp("view");
+    let logs = tmp("viewer", "view");
     trained(&logs);
     let out = |name: &str| std::fs::File::create(logs.join(name)).unwrap();
     let mut child = bin().env("DISPLAY", &x.display).args(["view", "--policy", "rl", "-B", "2", "--speed", "2", "--logs"]).arg(&logs).stdout(out("stdout")).stderr(out("stderr")).spawn().unwrap();
@@ -386,7 +382,7 @@ fn view_runs_the_teacher_until_q() {
 
 #[test]
 fn without_a_display_eval_runs_headless_and_view_refuses() {
-    let logs = tmp("none");
+    let logs = tmp("viewer", "none");
     trained(&logs);
     let o = bin().args(["eval", "--stage", "rl", "-B", "2", "--logs"]).arg(&logs).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

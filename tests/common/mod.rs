@@ -3,10 +3,10 @@
 
 use grasp_gpu::config::Config;
 use grasp_gpu::model::Model;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// The grasp-gpu binary of this build.
-/// The binary, without a display: no test opens a window unless it gives one (tests/viewer.rs).
+/// The grasp-gpu binary of this build, without a display: no test opens a window unless it gives one (tests/viewer.rs).
 pub fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_grasp-gpu"));
     c.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY");
@@ -84,4 +84,22 @@ pub fn down(yaw: f32) -> [f32; 4] {
 /// How far below the hand origin the fingertip pads' centres lie when the hand points down.
 pub fn fingertip_depth(m: &Model) -> f32 {
     m.bodies[m.left_finger].pos[2] + m.fingertip(m.left_finger)[2]
+}
+
+/// A fresh folder `name` under this test binary's own temporary folder (`group`: its name).
+pub fn tmp(group: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("grasp-gpu-{group}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// A teacher trained for one iteration (64 environments, a [16] network) in `logs`/grasp_rl.
+pub fn trained(logs: &Path) -> PathBuf {
+    let cfg = logs.with_extension("toml");
+    std::fs::write(&cfg, "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n").unwrap();
+    let o = bin().args(["train", "--stage", "rl", "--max-iterations", "1", "--config"]).arg(&cfg).arg("--logs").arg(logs).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    logs.join("grasp_rl")
 }
