@@ -327,7 +327,7 @@ mod tests {
     use burn::tensor::ops::ConvOptions;
 
     fn close<const D: usize>(a: Tensor<D>, b: Tensor<D>, what: &str) {
-        let (a, b) = (a.into_data().to_vec::<f32>().unwrap(), b.into_data().to_vec::<f32>().unwrap());
+        let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
         assert_eq!(a.len(), b.len(), "{what}");
         let scale = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
         let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
