@@ -50,7 +50,7 @@ impl Encoder {
             (Some(b), true) => super::conv::conv3x3(x, c.weight.val(), b.val(), c.stride[0]),
             _ => c.forward(x),
         };
-        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (c, norm)| relu(batch_norm(norm, conv(c, x))));
+        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (c, norm)| norm_relu(norm, conv(c, x)));
         self.pool.forward(x).flatten(1, 3) // (n, channels * pool^2)
     }
 }
@@ -269,14 +269,30 @@ fn batch_norm(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
     let var = centred.clone().square().mean_dim(2).mean_dim(0); // biased, as Burn's
     let scale = (var.clone() + norm.epsilon).sqrt().recip() * norm.gamma.val().reshape([1, c, 1]);
     let out = centred * scale + norm.beta.val().reshape([1, c, 1]);
+    update_running(norm, mean.reshape([c]), var.reshape([c]));
+    out.reshape([n, c, h, w])
+}
+
+/// A layer's BatchNorm, then ReLU. Training on the CPU backend, one fused op (src/rl/norm.rs);
+/// elsewhere Burn's ops (`batch_norm`, `relu`).
+fn norm_relu(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
+    if x.device().is_autodiff() && norm.training.is_enabled() && super::conv::on_flex(&x.device()) {
+        let (y, mean, var) = super::norm::bn_relu(x, norm.gamma.val(), norm.beta.val(), norm.epsilon as f32);
+        update_running(norm, mean, var);
+        return y;
+    }
+    relu(batch_norm(norm, x))
+}
+
+/// BatchNorm's running averages after a training batch with these statistics (c).
+fn update_running(norm: &BatchNorm, mean: Tensor<1>, var: Tensor<1>) {
     let m = norm.momentum;
-    let running = |state: &burn::module::RunningState<Tensor<1>>, batch: Tensor<3>| {
+    let running = |state: &burn::module::RunningState<Tensor<1>>, batch: Tensor<1>| {
         let old = state.value_sync().to_device(&batch.device());
-        state.update((old.mul_scalar(1.0 - m) + batch.detach().reshape([c]).mul_scalar(m)).detach());
+        state.update((old.mul_scalar(1.0 - m) + batch.detach().mul_scalar(m)).detach());
     };
     running(&norm.running_mean, mean);
     running(&norm.running_var, var);
-    out.reshape([n, c, h, w])
 }
 
 /// The pose head's loss: MSE of the position plus mean(1 - |<q_pred, q>|) of the normalised
@@ -374,6 +390,36 @@ mod tests {
         close(vals(ours.beta.val().grad(&ga).unwrap()), vals(burns.beta.val().grad(&gb).unwrap()), "beta gradient");
         close(vals(ours.running_mean.value().without_autodiff()), vals(burns.running_mean.value().without_autodiff()), "running mean");
         close(vals(ours.running_var.value().without_autodiff()), vals(burns.running_var.value().without_autodiff()), "running variance");
+    }
+
+    #[test]
+    fn the_fused_norm_and_relu_match_burns_batch_norm_then_relu() {
+        let dev = Device::flex().autodiff();
+        for (n, c, h, w) in [(5, 3, 4, 6), (4, 8, 16, 16)] {
+            let (ours, burns) = (BatchNormConfig::new(c).init(&dev), BatchNormConfig::new(c).init(&dev));
+            // gamma and beta off their defaults, so that ReLU cuts some outputs and not others.
+            let (ours, burns) = [ours, burns].map(|mut b| {
+                b.gamma = b.gamma.map(|_| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| 0.5 + i as f32 * 0.3).collect::<Vec<_>>(), [c]), &dev).require_grad());
+                b.beta = b.beta.map(|_| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| i as f32 * 0.2 - 0.3).collect::<Vec<_>>(), [c]), &dev).require_grad());
+                b
+            }).into();
+            let x = Tensor::<4>::random([n, c, h, w], Distribution::Normal(0.7, 2.0), &dev).require_grad();
+            let weight = Tensor::<4>::random([n, c, h, w], Distribution::Uniform(-1.0, 1.0), &dev);
+            let grads = |out: Tensor<4>| (out * weight.clone()).sum().backward();
+            let (a, b) = (norm_relu(&ours, x.clone()), relu(burns.forward(x.clone())));
+            let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+                let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())).fold(0f32, f32::max);
+                assert!(worst < 2e-4, "{what} ({n}, {c}, {h}, {w}): off by {worst}");
+            };
+            close(vals(a.clone().without_autodiff()), vals(b.clone().without_autodiff()), "output");
+            assert!(vals(b.clone().without_autodiff()).iter().any(|&v| v == 0.0), "ReLU cuts some");
+            let (ga, gb) = (grads(a), grads(b));
+            close(vals(x.grad(&ga).unwrap()), vals(x.grad(&gb).unwrap()), "input gradient");
+            close(vals(ours.gamma.val().grad(&ga).unwrap()), vals(burns.gamma.val().grad(&gb).unwrap()), "gamma gradient");
+            close(vals(ours.beta.val().grad(&ga).unwrap()), vals(burns.beta.val().grad(&gb).unwrap()), "beta gradient");
+            close(vals(ours.running_mean.value().without_autodiff()), vals(burns.running_mean.value().without_autodiff()), "running mean");
+            close(vals(ours.running_var.value().without_autodiff()), vals(burns.running_var.value().without_autodiff()), "running variance");
+        }
     }
 
     fn t2(v: &[f32], shape: [usize; 2]) -> Tensor<2> {

@@ -51,7 +51,7 @@ fn out_len(len: usize, stride: usize) -> usize {
 }
 
 /// The contiguous f32 values of a Flex tensor, and its shape.
-fn values(t: &FlexTensor) -> (Vec<usize>, std::borrow::Cow<'_, [f32]>) {
+pub(super) fn values(t: &FlexTensor) -> (Vec<usize>, std::borrow::Cow<'_, [f32]>) {
     assert_eq!(t.dtype(), DType::F32, "the student's convolution runs in f32");
     let shape = t.layout().shape().to_vec();
     match t.as_slice::<f32>() {
@@ -60,7 +60,7 @@ fn values(t: &FlexTensor) -> (Vec<usize>, std::borrow::Cow<'_, [f32]>) {
     }
 }
 
-fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
+pub(super) fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
     FlexTensor::new(burn::tensor::Bytes::from_elems(v), Layout::contiguous(Shape::from(shape.to_vec())), DType::F32)
 }
 

@@ -9,6 +9,7 @@ pub mod distill;
 pub mod env;
 pub mod import;
 pub mod nets;
+pub mod norm;
 pub mod ppo;
 pub mod runner;
 pub mod tensorboard;
