@@ -11,6 +11,8 @@
 //!include shared/present.wgsl
 
 @group(0) @binding(0) var<storage, read_write> opt: PresentOpt;
+// A grid cell without a view: black, as in the videos' and the saved frames' tiles.
+const EMPTY: u32 = 0xff000000u;
 @group(0) @binding(1) var<storage, read_write> image: array<f32>;
 @group(0) @binding(2) var<storage, read_write> frame: array<u32>;
 
@@ -27,7 +29,7 @@ fn pixel(x: u32, y: u32) -> u32 {
     let uy = u32(my);
     let view = (uy / opt.height) * opt.cols + ux / view_w;
     if view >= opt.n_view {
-        return opt.background;
+        return EMPTY;
     }
     let cam = (ux % view_w) / opt.width;
     let plane = opt.width * opt.height;

@@ -243,7 +243,8 @@ fn the_viewers_frame_matches_its_twin_and_the_video_tiles() {
         let bad: Vec<(usize, u32, u32)> = (0..got.len()).filter(|&i| got[i] != want[i]).map(|i| (i, got[i], want[i])).take(5).collect();
         assert!(bad.is_empty(), "{opt:?}: (pixel, gpu, twin) {bad:x?}");
     }
-    // At 1:1 the frame's bytes are the video's tiles (the PNG and MP4 path), camera t % 2 of view t / 2.
+    // At 1:1 the frame's bytes are the video's tiles (the PNG and MP4 path), camera t % 2 of view
+    // t / 2, empty cells black as there.
     let opt = layouts[0];
     let frame = Frame::new(gpu, opt);
     frame.draw(gpu, &handle);
@@ -255,7 +256,7 @@ fn the_viewers_frame_matches_its_twin_and_the_video_tiles() {
         for x in 0..tw {
             let p = got[y * opt.row as usize + x].to_le_bytes();
             let inside = (y / h as usize) * 3 + x / (2 * w as usize) < n as usize;
-            let want = if inside { &rgb[3 * (y * tw + x)..][..3] } else { &[26u8, 51, 77][..] };
+            let want = if inside { &rgb[3 * (y * tw + x)..][..3] } else { &[0u8, 0, 0][..] };
             assert_eq!(&p[..3], want, "pixel ({x}, {y})");
         }
     }

@@ -19,7 +19,7 @@ struct PresentOpt {
     scale: f32,
     // 1: each pixel's bytes are blue, green, red, alpha (the surface's order); 0: red first.
     bgra: u32,
-    // The colour around and between the views, packed as the output is.
+    // The colour around the mosaic, packed as the output is.
     background: u32,
     pad0: u32,
     pad1: u32,

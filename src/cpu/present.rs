@@ -19,7 +19,7 @@ fn pixel(o: &PresentOpt, image: &[f32], x: u32, y: u32) -> u32 {
     let (ux, uy) = (mx as u32, my as u32);
     let view = (uy / o.height) * o.cols + ux / view_w;
     if view >= o.n_view {
-        return o.background;
+        return 0xff00_0000; // an empty grid cell: black
     }
     let cam = (ux % view_w) / o.width;
     let plane = (o.width * o.height) as usize;
