@@ -223,7 +223,7 @@ fn run(seed: u32, n: usize, steps: usize) -> (Vec<f32>, Vec<f32>) {
     for k in 0..steps {
         let s = e.step(actions(n, &mut rng, &e)).unwrap();
         if k % 50 == 49 || k == steps - 1 {
-            trace.extend(s.obs.get("policy").unwrap().clone().into_data().try_to_vec::<f32>().unwrap());
+            trace.extend(s.obs.policy().unwrap().into_data().try_to_vec::<f32>().unwrap());
         }
     }
     (first_boxes, trace)

@@ -266,11 +266,11 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let p = &cfg.ppo;
     let actor = ActorCritic::new(env.obs_groups()[0].1, env.num_actions(), &p.actor_hidden, &p.critic_hidden, p.init_std, &nn).actor;
     let net = student.model.valid();
-    let mut obs = env.reset(false)?.get("policy").expect("policy observations").clone();
+    let mut obs = env.reset(false)?.policy()?;
     let mut step = || -> Result<()> {
         let v = env.vision()?;
         let (act, _) = dagger(net.forward(v.images.to_device(&nn), v.hand.to_device(&nn)).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
-        obs = env.step(act.to_device(&gpu.device))?.obs.get("policy").expect("policy observations").clone();
+        obs = env.step(act.to_device(&gpu.device))?.obs.policy()?;
         Ok(())
     };
     for _ in 0..args.warmup {

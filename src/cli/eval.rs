@@ -356,7 +356,7 @@ struct Evaluation {
 impl Evaluation {
     /// Resets every environment and starts at step 0.
     fn begin(&mut self) -> Result<()> {
-        self.obs = self.env.reset(false)?.get("policy").context("no policy observations")?.clone();
+        self.obs = self.env.reset(false)?.policy()?;
         self.start = snapshot(&self.env.sim, &self.env.state, &self.env.opt)?;
         self.ends.clear();
         self.k = 0;
@@ -391,7 +391,7 @@ impl Evaluation {
         if k < self.policy_steps {
             let action = self.policy.act(&self.env, self.obs.clone(), &self.nn);
             let gpu = self.env.sim.gpu;
-            self.obs = self.env.step(action.to_device(&gpu.device))?.obs.get("policy").context("no policy observations")?.clone();
+            self.obs = self.env.step(action.to_device(&gpu.device))?.obs.policy()?;
             if k + 1 == self.policy_steps {
                 self.ends.push(self.snapshot()?);
                 self.reached = self.ends[0].iter().map(|s| s.hand).collect();

@@ -11,7 +11,7 @@
 use crate::config::{Config, InputError};
 use crate::rl::env::VecEnv;
 use crate::task::grasp::GraspEnv;
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use burn::tensor::{Distribution, Int, Tensor};
 use serde_json::json;
 use std::time::Instant;
@@ -57,15 +57,14 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let device = env.sim.gpu.device.clone();
     device.seed(cfg.task.seed as u64);
     let obs = env.reset(true)?;
-    let mut leaks = nonfinite(obs.get("policy").context("no policy observations")?.clone());
+    let mut leaks = nonfinite(obs.policy()?);
     let bar = super::progress::steps(args.steps, "soak");
     let warm = args.steps.min(10);
     let gpu_mib = || env.sim.gpu.memory_reserved() as f64 / (1u64 << 20) as f64;
     let (t0, mut rss_start, mut rss_mid, mut gpu_start) = (Instant::now(), None, None, 0.0);
     for k in 1..=args.steps {
         let step = env.step(Tensor::<2>::random([args.envs, 6], Distribution::Uniform(-s as f64, s as f64), &device))?;
-        let obs = step.obs.get("policy").context("no policy observations")?;
-        leaks = leaks + nonfinite(obs.clone()) + nonfinite(step.reward);
+        leaks = leaks + nonfinite(step.obs.policy()?) + nonfinite(step.reward);
         if k == warm {
             env.sim.gpu.sync()?;
             (rss_start, gpu_start) = (crate::host::resident_mib(), gpu_mib());

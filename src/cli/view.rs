@@ -9,7 +9,7 @@ use crate::config::Config;
 use crate::rl::env::VecEnv;
 use crate::task::grasp::GraspEnv;
 use crate::viewer::Show;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::tensor::{Device, Tensor};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
@@ -54,7 +54,7 @@ impl Show for Live {
             Some(p) => p.act(&self.env, self.obs.clone(), &self.nn).to_device(dev),
             None => Tensor::zeros([self.env.num_envs(), self.env.num_actions()], dev),
         };
-        self.obs = self.env.step(action)?.obs.get("policy").context("no policy observations")?.clone();
+        self.obs = self.env.step(action)?.obs.policy()?;
         self.steps += 1;
         Ok(())
     }
@@ -64,7 +64,7 @@ impl Show for Live {
     }
 
     fn restart(&mut self) -> Result<bool> {
-        self.obs = self.env.reset(false)?.get("policy").context("no policy observations")?.clone();
+        self.obs = self.env.reset(false)?.policy()?;
         Ok(true)
     }
 
@@ -101,7 +101,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         Some(stage) => Some(Policy::load(&inp, stage, &env, &nn).map_err(InputError::wrap)?),
         None => None,
     };
-    let obs = env.reset(false)?.get("policy").context("no policy observations")?.clone();
+    let obs = env.reset(false)?.policy()?;
     let name = stage.map_or("none", |s| s.name());
     let mut live = Live { name, env, policy, nn, obs, steps: 0 };
     let shown = crate::viewer::run(el, &mut live, &inp.cfg, crate::viewer::Options { speed: args.speed, shots: inp.dir.clone() })?;

@@ -162,7 +162,7 @@ impl<E: VisionEnv> Distiller<E> {
     pub fn learn(&mut self, until: usize, mut log: impl Report) -> Result<()> {
         let nn = self.bc.device.clone();
         let obs = self.env.reset(true)?;
-        let mut obs = keep(obs.get("policy").context("no policy observations")?.clone(), &nn);
+        let mut obs = keep(obs.policy()?, &nn);
         let start = self.iteration;
         let cfg = self.bc.cfg.clone();
         while self.iteration < until {
@@ -182,7 +182,7 @@ impl<E: VisionEnv> Distiller<E> {
                 episodes = episodes + done.sum();
                 ret = ret + keep(step.episode_return, &nn).sum();
                 len = len + keep(step.episode_length, &nn).sum();
-                obs = keep(step.obs.get("policy").context("no policy observations")?.clone(), &nn);
+                obs = keep(step.obs.policy()?, &nn);
             }
             let read = |t: Tensor<1>| t.into_scalar::<f32>();
             let steps = cfg.steps_per_env * self.env.num_envs();

@@ -11,6 +11,11 @@ impl Observations {
     pub fn get(&self, group: &str) -> Option<&Tensor<2>> {
         self.0.iter().find(|(g, _)| *g == group).map(|(_, t)| t)
     }
+
+    /// The "policy" group, the one every learner and evaluation acts on.
+    pub fn policy(&self) -> Result<Tensor<2>> {
+        self.get("policy").cloned().ok_or_else(|| anyhow::anyhow!("no policy observations"))
+    }
 }
 
 /// What one step returns, every tensor (n_env). Flags are 0.0 / 1.0.

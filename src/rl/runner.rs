@@ -115,7 +115,7 @@ impl<E: VecEnv> Runner<E> {
     pub fn learn(&mut self, until: usize, mut log: impl Report) -> Result<()> {
         let nn = self.ppo.device.clone();
         let obs = self.env.reset(true)?;
-        let mut obs = keep(obs.get("policy").context("no policy observations")?.clone(), &nn);
+        let mut obs = keep(obs.policy()?, &nn);
         let start = self.iteration;
         while self.iteration < until {
             let t0 = Instant::now();
@@ -143,7 +143,7 @@ impl<E: VecEnv> Runner<E> {
                 r.log_probs.push(act.log_prob);
                 r.values.push(act.value);
                 r.means.push(act.mean);
-                obs = keep(step.obs.get("policy").context("no policy observations")?.clone(), &nn);
+                obs = keep(step.obs.policy()?, &nn);
             }
             let last_values = policy.value(obs.clone());
             let collection = t0.elapsed().as_secs_f64();
