@@ -35,8 +35,11 @@ pub struct Args {
     /// Videos are NAME_scene.mp4, NAME_left.mp4, NAME_right.mp4 (relative to the log folder).
     #[arg(long, default_value = "eval")]
     pub video_path: PathBuf,
+    /// No window, even where a display exists.
+    #[arg(long)]
+    pub headless: bool,
     #[command(flatten)]
-    pub window: WindowArgs,
+    pub pace: Pace,
 }
 
 /// Which trained policy, on how many environments (eval and view).
@@ -63,18 +66,15 @@ pub struct Source {
     pub logs: PathBuf,
 }
 
-/// The live viewer (eval and view).
+/// The live viewer's pace (eval and view).
 #[derive(clap::Args, Debug)]
-pub struct WindowArgs {
-    /// No window, even where a display exists.
-    #[arg(long)]
-    pub headless: bool,
+pub struct Pace {
     /// Pace of the viewer: this many times real time (1: 1 / sim.dt control steps per second).
     #[arg(long, default_value_t = 1.0, value_parser = positive)]
     pub speed: f64,
 }
 
-pub(super) fn positive(s: &str) -> std::result::Result<f64, String> {
+fn positive(s: &str) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
         _ => Err(format!("{s:?} is not a positive number")),
@@ -184,13 +184,20 @@ pub(super) fn inputs(base: &Config, stage: Stage, args: &Source) -> Result<Input
             (newest, saved)
         }
     };
-    let mut cfg = if saved.is_file() {
+    let cfg = if saved.is_file() {
         Config::load(&saved)?
     } else if import::is_pytorch(&ckpt) {
         base.clone()
     } else {
         return Err(input(format!("no saved config.toml beside {}: evaluation runs the configuration training saved", ckpt.display())));
     };
+    let (cfg, n_env) = settle(cfg, args)?;
+    Ok(Inputs { cfg, checkpoint: ckpt, dir, n_env })
+}
+
+/// What evaluation changes in a configuration: the box free, `--seed`; and the environments
+/// (`-B`, default eval.num_envs).
+pub(super) fn settle(mut cfg: Config, args: &Source) -> Result<(Config, usize)> {
     cfg.task.box_free = true;
     if let Some(s) = args.seed {
         cfg.task.seed = s;
@@ -199,7 +206,7 @@ pub(super) fn inputs(base: &Config, stage: Stage, args: &Source) -> Result<Input
     if n_env == 0 {
         return Err(input("-B/--num-envs must be at least 1".into()));
     }
-    Ok(Inputs { cfg, checkpoint: ckpt, dir, n_env })
+    Ok((cfg, n_env))
 }
 
 /// Whether a file can be created in `dir` (tried, then removed).
@@ -483,9 +490,9 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let bar = super::progress::steps(total, Phase::Policy.name());
     let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, start: vec![], ends: vec![], reached: vec![], bar, t0 };
     ev.begin()?;
-    match (!args.window.headless).then(crate::viewer::display) {
+    match (!args.headless).then(crate::viewer::display) {
         Some(Ok(el)) => {
-            let shown = crate::viewer::run(el, &mut ev, cfg, crate::viewer::Options { speed: args.window.speed, shots: inp.dir.clone() })?;
+            let shown = crate::viewer::run(el, &mut ev, cfg, crate::viewer::Options { speed: args.pace.speed, shots: inp.dir.clone() })?;
             eprintln!("{}", shown.describe(cfg.sim.dt));
             if shown.closed {
                 eprintln!("viewer closed at step {}/{total}: the evaluation goes on without it", ev.k);

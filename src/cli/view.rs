@@ -3,7 +3,7 @@
 //! teacher, or the student; `c` switches to what the student's cameras see.
 
 use super::InputError;
-use super::eval::{Inputs, Policy, Source, inputs, positive};
+use super::eval::{Inputs, Pace, Policy, Source, inputs, settle};
 use super::train::Stage;
 use crate::config::Config;
 use crate::rl::env::VecEnv;
@@ -29,9 +29,8 @@ pub struct Args {
     pub policy: Driver,
     #[command(flatten)]
     pub source: Source,
-    /// Pace: this many times real time (1: 1 / sim.dt control steps per second).
-    #[arg(long, default_value_t = 1.0, value_parser = positive)]
-    pub speed: f64,
+    #[command(flatten)]
+    pub pace: Pace,
 }
 
 struct Live {
@@ -82,15 +81,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let inp = match stage {
         Some(stage) => inputs(base, stage, &args.source)?,
         None => {
-            let mut cfg = base.clone();
-            cfg.task.box_free = true;
-            if let Some(s) = args.source.seed {
-                cfg.task.seed = s;
-            }
-            let n_env = args.source.num_envs.unwrap_or(cfg.eval.num_envs);
-            if n_env == 0 {
-                return Err(InputError::msg("-B/--num-envs must be at least 1".to_string()));
-            }
+            let (cfg, n_env) = settle(base.clone(), &args.source)?;
             Inputs { cfg, checkpoint: Default::default(), dir: std::path::PathBuf::from("."), n_env }
         }
     };
@@ -104,7 +95,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let obs = env.reset(false)?.policy()?;
     let name = stage.map_or("none", |s| s.name());
     let mut live = Live { name, env, policy, nn, obs, steps: 0 };
-    let shown = crate::viewer::run(el, &mut live, &inp.cfg, crate::viewer::Options { speed: args.speed, shots: inp.dir.clone() })?;
+    let shown = crate::viewer::run(el, &mut live, &inp.cfg, crate::viewer::Options { speed: args.pace.speed, shots: inp.dir.clone() })?;
     eprintln!("{}", shown.describe(inp.cfg.sim.dt));
     Ok(())
 }
