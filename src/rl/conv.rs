@@ -97,57 +97,55 @@ impl Dims {
         first..end.max(first)
     }
 
-    /// One image's columns (9 c, ho wo) from its (c, h, w) values.
-    fn im2col(&self, x: &[f32], col: &mut [f32]) {
-        let p = self.ho * self.wo;
+    /// Every segment of an image's im2col: for channel c, kernel tap (ky, kx) and output row oy,
+    /// `f(segment, line, ox, from)` gets the segment's start in the columns (wo values), the input
+    /// row it reads (its start in the image; None: the row is padding), the output columns that
+    /// read inside that row, and the input column the first of them reads (then every s-th).
+    fn segments(&self, mut f: impl FnMut(usize, Option<usize>, std::ops::Range<usize>, usize)) {
         for c in 0..self.c {
             for ky in 0..3 {
                 for kx in 0..3 {
-                    let row = &mut col[(c * 9 + ky * 3 + kx) * p..][..p];
-                    let ox = self.valid_ox(kx);
+                    let (ox, row) = (self.valid_ox(kx), (c * 9 + ky * 3 + kx) * self.ho * self.wo);
+                    let from = ox.start * self.s + kx - 1;
                     for oy in 0..self.ho {
-                        let out = &mut row[oy * self.wo..][..self.wo];
-                        let Some(iy) = self.iy(oy, ky) else {
-                            out.fill(0.0);
-                            continue;
-                        };
-                        out[..ox.start].fill(0.0);
-                        out[ox.end..].fill(0.0);
-                        let line = &x[(c * self.h + iy) * self.w..][..self.w];
-                        let from = ox.start * self.s + kx - 1;
-                        if self.s == 1 {
-                            out[ox.clone()].copy_from_slice(&line[from..from + ox.len()]);
-                        } else {
-                            out[ox.clone()].iter_mut().zip(line[from..].iter().step_by(self.s)).for_each(|(o, v)| *o = *v);
-                        }
+                        let line = self.iy(oy, ky).map(|iy| (c * self.h + iy) * self.w);
+                        f(row + oy * self.wo, line, ox.clone(), from);
                     }
                 }
             }
         }
     }
 
+    /// One image's columns (9 c, ho wo) from its (c, h, w) values.
+    fn im2col(&self, x: &[f32], col: &mut [f32]) {
+        self.segments(|at, line, ox, from| {
+            let out = &mut col[at..][..self.wo];
+            let Some(line) = line else {
+                out.fill(0.0);
+                return;
+            };
+            out[..ox.start].fill(0.0);
+            out[ox.end..].fill(0.0);
+            let line = &x[line..][..self.w];
+            if self.s == 1 {
+                out[ox.clone()].copy_from_slice(&line[from..from + ox.len()]);
+            } else {
+                out[ox].iter_mut().zip(line[from..].iter().step_by(self.s)).for_each(|(o, v)| *o = *v);
+            }
+        });
+    }
+
     /// Adds one image's column gradients (9 c, ho wo) into its input gradient (c, h, w).
     fn col2im(&self, col: &[f32], dx: &mut [f32]) {
-        let p = self.ho * self.wo;
-        for c in 0..self.c {
-            for ky in 0..3 {
-                for kx in 0..3 {
-                    let row = &col[(c * 9 + ky * 3 + kx) * p..][..p];
-                    let ox = self.valid_ox(kx);
-                    for oy in 0..self.ho {
-                        let Some(iy) = self.iy(oy, ky) else { continue };
-                        let line = &mut dx[(c * self.h + iy) * self.w..][..self.w];
-                        let from = ox.start * self.s + kx - 1;
-                        let g = &row[oy * self.wo..][ox.clone()];
-                        if self.s == 1 {
-                            line[from..from + g.len()].iter_mut().zip(g).for_each(|(d, g)| *d += g);
-                        } else {
-                            line[from..].iter_mut().step_by(self.s).zip(g).for_each(|(d, g)| *d += g);
-                        }
-                    }
-                }
+        self.segments(|at, line, ox, from| {
+            let Some(line) = line else { return };
+            let (line, g) = (&mut dx[line..][..self.w], &col[at..][ox]);
+            if self.s == 1 {
+                line[from..from + g.len()].iter_mut().zip(g).for_each(|(d, g)| *d += g);
+            } else {
+                line[from..].iter_mut().step_by(self.s).zip(g).for_each(|(d, g)| *d += g);
             }
-        }
+        });
     }
 }
 
