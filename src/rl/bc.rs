@@ -259,7 +259,7 @@ impl Buffer {
 /// copies the whole activation (twice forward, twice backward). Without the copies a 1000-sample
 /// update took 5.25 s instead of 5.69 s on 2 cores (bench bc, alternated twice).
 fn batch_norm(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
-    if !(x.device().is_autodiff() && norm.training.is_enabled()) {
+    if !trains(norm, &x) {
         return norm.forward(x);
     }
     let [n, c, h, w] = x.dims();
@@ -276,12 +276,17 @@ fn batch_norm(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
 /// A layer's BatchNorm, then ReLU. Training on the CPU backend, one fused op (src/rl/norm.rs);
 /// elsewhere Burn's ops (`batch_norm`, `relu`).
 fn norm_relu(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
-    if x.device().is_autodiff() && norm.training.is_enabled() && super::conv::on_flex(&x.device()) {
+    if trains(norm, &x) && super::conv::on_flex(&x.device()) {
         let (y, mean, var) = super::norm::bn_relu(x, norm.gamma.val(), norm.beta.val(), norm.epsilon as f32);
         update_running(norm, mean, var);
         return y;
     }
     relu(batch_norm(norm, x))
+}
+
+/// Whether `norm` takes the batch's statistics for `x` (training, with a graph), not its running ones.
+fn trains(norm: &BatchNorm, x: &Tensor<4>) -> bool {
+    x.device().is_autodiff() && norm.training.is_enabled()
 }
 
 /// BatchNorm's running averages after a training batch with these statistics (c).
@@ -373,52 +378,53 @@ mod tests {
     use super::*;
     use burn::tensor::{Distribution, TensorData};
 
+    /// Runs `ours` and `reference` on one input of `shape` through two equal BatchNorms (gamma and
+    /// beta off their defaults when `custom`, so that a ReLU cuts some outputs and not others) and
+    /// checks the outputs, the input, gamma and beta gradients and both running statistics agree
+    /// within `tol` (|a - b| < tol (1 + |b|)); returns the reference's output.
+    fn compare_norms(shape: [usize; 4], custom: bool, tol: f32, ours: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>, reference: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>) -> Vec<f32> {
+        let dev = Device::flex().autodiff();
+        let c = shape[1];
+        let init = || {
+            let mut b = BatchNormConfig::new(c).init(&dev);
+            if custom {
+                let param = |f: fn(f32) -> f32| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| f(i as f32)).collect::<Vec<_>>(), [c]), &dev).require_grad();
+                b.gamma = b.gamma.map(|_| param(|i| 0.5 + i * 0.3));
+                b.beta = b.beta.map(|_| param(|i| i * 0.2 - 0.3));
+            }
+            b
+        };
+        let (a_norm, b_norm) = (init(), init());
+        let x = Tensor::<4>::random(shape, Distribution::Normal(0.7, 2.0), &dev).require_grad();
+        let weight = Tensor::<4>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+        let grads = |out: Tensor<4>| (out * weight.clone()).sum().backward();
+        let (a, b) = (ours(&a_norm, x.clone()), reference(&b_norm, x.clone()));
+        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+            let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())).fold(0f32, f32::max);
+            assert!(worst < tol, "{what} ({shape:?}): off by {worst}");
+        };
+        let out = vals(b.clone().without_autodiff());
+        close(vals(a.clone().without_autodiff()), out.clone(), "output");
+        let (ga, gb) = (grads(a), grads(b));
+        close(vals(x.grad(&ga).unwrap()), vals(x.grad(&gb).unwrap()), "input gradient");
+        close(vals(a_norm.gamma.val().grad(&ga).unwrap()), vals(b_norm.gamma.val().grad(&gb).unwrap()), "gamma gradient");
+        close(vals(a_norm.beta.val().grad(&ga).unwrap()), vals(b_norm.beta.val().grad(&gb).unwrap()), "beta gradient");
+        // value_sync: `value()` gives what the state held before this thread's updates.
+        close(vals(a_norm.running_mean.value_sync().without_autodiff()), vals(b_norm.running_mean.value_sync().without_autodiff()), "running mean");
+        close(vals(a_norm.running_var.value_sync().without_autodiff()), vals(b_norm.running_var.value_sync().without_autodiff()), "running variance");
+        out
+    }
+
     #[test]
     fn batch_norm_matches_burns_forward_gradients_and_running_statistics() {
-        let dev = Device::flex().autodiff();
-        let (ours, burns) = (BatchNormConfig::new(3).init(&dev), BatchNormConfig::new(3).init(&dev));
-        let x = Tensor::<4>::random([5, 3, 4, 6], Distribution::Normal(0.7, 2.0), &dev).require_grad();
-        let weight = Tensor::<4>::random([5, 3, 4, 6], Distribution::Uniform(-1.0, 1.0), &dev);
-        let grads = |out: Tensor<4>| (out * weight.clone()).sum().backward();
-        let (ga, gb) = (grads(batch_norm(&ours, x.clone())), grads(burns.forward(x.clone())));
-        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
-            assert!(a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4 * (1.0 + q.abs())), "{what}: {a:?} vs {b:?}");
-        };
-        close(vals(batch_norm(&ours, x.clone()).without_autodiff()), vals(burns.forward(x.clone()).without_autodiff()), "output");
-        close(vals(x.grad(&ga).unwrap()), vals(x.grad(&gb).unwrap()), "input gradient");
-        close(vals(ours.gamma.val().grad(&ga).unwrap()), vals(burns.gamma.val().grad(&gb).unwrap()), "gamma gradient");
-        close(vals(ours.beta.val().grad(&ga).unwrap()), vals(burns.beta.val().grad(&gb).unwrap()), "beta gradient");
-        close(vals(ours.running_mean.value().without_autodiff()), vals(burns.running_mean.value().without_autodiff()), "running mean");
-        close(vals(ours.running_var.value().without_autodiff()), vals(burns.running_var.value().without_autodiff()), "running variance");
+        compare_norms([5, 3, 4, 6], false, 1e-4, batch_norm, |b, x| b.forward(x));
     }
 
     #[test]
     fn the_fused_norm_and_relu_match_burns_batch_norm_then_relu() {
-        let dev = Device::flex().autodiff();
-        for (n, c, h, w) in [(5, 3, 4, 6), (4, 8, 16, 16)] {
-            let (ours, burns) = (BatchNormConfig::new(c).init(&dev), BatchNormConfig::new(c).init(&dev));
-            // gamma and beta off their defaults, so that ReLU cuts some outputs and not others.
-            let (ours, burns) = [ours, burns].map(|mut b| {
-                b.gamma = b.gamma.map(|_| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| 0.5 + i as f32 * 0.3).collect::<Vec<_>>(), [c]), &dev).require_grad());
-                b.beta = b.beta.map(|_| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| i as f32 * 0.2 - 0.3).collect::<Vec<_>>(), [c]), &dev).require_grad());
-                b
-            }).into();
-            let x = Tensor::<4>::random([n, c, h, w], Distribution::Normal(0.7, 2.0), &dev).require_grad();
-            let weight = Tensor::<4>::random([n, c, h, w], Distribution::Uniform(-1.0, 1.0), &dev);
-            let grads = |out: Tensor<4>| (out * weight.clone()).sum().backward();
-            let (a, b) = (norm_relu(&ours, x.clone()), relu(burns.forward(x.clone())));
-            let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
-                let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())).fold(0f32, f32::max);
-                assert!(worst < 2e-4, "{what} ({n}, {c}, {h}, {w}): off by {worst}");
-            };
-            close(vals(a.clone().without_autodiff()), vals(b.clone().without_autodiff()), "output");
-            assert!(vals(b.clone().without_autodiff()).iter().any(|&v| v == 0.0), "ReLU cuts some");
-            let (ga, gb) = (grads(a), grads(b));
-            close(vals(x.grad(&ga).unwrap()), vals(x.grad(&gb).unwrap()), "input gradient");
-            close(vals(ours.gamma.val().grad(&ga).unwrap()), vals(burns.gamma.val().grad(&gb).unwrap()), "gamma gradient");
-            close(vals(ours.beta.val().grad(&ga).unwrap()), vals(burns.beta.val().grad(&gb).unwrap()), "beta gradient");
-            close(vals(ours.running_mean.value().without_autodiff()), vals(burns.running_mean.value().without_autodiff()), "running mean");
-            close(vals(ours.running_var.value().without_autodiff()), vals(burns.running_var.value().without_autodiff()), "running variance");
+        for shape in [[5, 3, 4, 6], [4, 8, 16, 16]] {
+            let out = compare_norms(shape, true, 2e-4, norm_relu, |b, x| relu(b.forward(x)));
+            assert!(out.contains(&0.0), "ReLU cuts some");
         }
     }
 
