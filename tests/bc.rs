@@ -4,17 +4,10 @@
 
 mod common;
 
-use common::{bin, rejected, stderr};
+use common::{bin, rejected, stderr, tmp};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grasp-gpu-bc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
 
 /// A small teacher and student: 2 environments, 4 steps per iteration into a 6-step buffer, a
 /// 4-channel CNN and narrow heads (the images stay the cameras' 64 x 64).
@@ -50,7 +43,7 @@ fn scalars(dir: &Path) -> Vec<(String, i64)> {
 
 #[test]
 fn train_bc_distils_checkpoints_resumes_and_evaluates() {
-    let logs = tmp("logs");
+    let logs = tmp("bc", "logs");
     let cfg = teacher(&logs);
     let o = train_bc(&cfg, &logs, &["--max-iterations", "3", "--save-interval", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -88,7 +81,7 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
 
 #[test]
 fn train_bc_rejects_bad_input_with_exit_2_and_writes_nothing() {
-    let logs = tmp("logs-bad");
+    let logs = tmp("bc", "logs-bad");
     let check = |o: Output, what: &str, says: &str| {
         rejected(&o, what, says);
         assert!(!logs.join("grasp_bc").exists(), "{what}: no log folder written");

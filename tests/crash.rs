@@ -4,19 +4,12 @@
 
 mod common;
 
-use common::{Rng, bin, stderr};
+use common::{Rng, bin, stderr, tmp};
 use grasp_gpu::rl::checkpoint;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grasp-gpu-crash-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
 
 /// Runs `train --stage <stage> --resume` `rounds` times, each killed at a random moment up to `wait`
 /// seconds after it wrote its first checkpoint, and checks after each kill that the next run resumes
@@ -69,7 +62,7 @@ fn kill_and_resume(stage: &str, cfg: &Path, logs: &Path, prefix: &str, rounds: u
 
 #[test]
 fn killed_training_resumes_from_its_newest_checkpoint() {
-    let logs = tmp("rl");
+    let logs = tmp("crash", "rl");
     let cfg = logs.with_extension("toml");
     // 64 environments, [512, 512] networks: a ~6.5 MB checkpoint (networks and Adam) every iteration.
     std::fs::write(&cfg, "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [512, 512]\ncritic_hidden = [512, 512]\n").unwrap();
@@ -79,7 +72,7 @@ fn killed_training_resumes_from_its_newest_checkpoint() {
 
 #[test]
 fn killed_distillation_resumes_from_its_newest_checkpoint() {
-    let logs = tmp("bc");
+    let logs = tmp("crash", "bc");
     let cfg = logs.with_extension("toml");
     let small = "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n\n[bc]\nnum_envs = 2\nsteps_per_env = 4\nbuffer_steps = 6\nepochs = 1\nmini_batches = 2\nconv_channels = [4, 4]\nfusion = 1024\naction_hidden = [1024]\npose_hidden = [8]\n";
     // A student of ~1.2 M parameters: a ~14 MB checkpoint (networks and Adam) every iteration.
