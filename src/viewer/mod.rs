@@ -246,15 +246,21 @@ impl<'a> App<'a> {
         }
     }
 
-    /// Steps due by now at the pace, and the time of the next one.
+    /// Steps due by now at the pace.
     fn due(&self, now: Instant) -> u64 {
         self.pace_base + (now.duration_since(self.pace_origin).as_secs_f64() * self.rate) as u64
     }
 
-    fn repace(&mut self, now: Instant) {
-        self.running_s += now.duration_since(self.pace_origin).as_secs_f64();
+    /// The pace counts from `now` and the steps done.
+    fn pace_from(&mut self, now: Instant) {
         self.pace_origin = now;
         self.pace_base = self.steps;
+    }
+
+    /// The running time so far is kept, and the pace counts from `now`.
+    fn repace(&mut self, now: Instant) {
+        self.running_s += now.duration_since(self.pace_origin).as_secs_f64();
+        self.pace_from(now);
     }
 
     fn step(&mut self) -> Result<()> {
@@ -271,8 +277,7 @@ impl<'a> App<'a> {
 
     /// The pace starts after the first frame and the first step, once their pipelines are made.
     fn start_pace(&mut self) {
-        self.pace_origin = Instant::now();
-        self.pace_base = self.steps;
+        self.pace_from(Instant::now());
         self.running_s = 0.0;
     }
 
@@ -280,10 +285,10 @@ impl<'a> App<'a> {
         match key.as_ref() {
             Key::Named(NamedKey::Escape) | Key::Character("q") => el.exit(),
             Key::Named(NamedKey::Space) => {
+                // Paused time is not running time.
                 let now = Instant::now();
                 if self.paused {
-                    self.pace_origin = now;
-                    self.pace_base = self.steps;
+                    self.pace_from(now);
                 } else {
                     self.repace(now);
                 }
@@ -315,13 +320,13 @@ impl<'a> App<'a> {
                 // The window's size, or within the scene camera's pixel budget at its aspect.
                 let k = ((self.scene_size.0 * self.scene_size.1) as f64 / (ww as f64 * wh as f64)).sqrt().min(1.0);
                 let size = (((ww as f64 * k) as u32).max(1), ((wh as f64 * k) as u32).max(1));
+                let cam = self.orbit.camera(size.0, size.1);
                 if self.scene.as_ref().is_none_or(|(s, _)| *s != size) {
-                    let cam = self.orbit.camera(size.0, size.1);
-                    let views = self.renderer.views(&[cam], env.state.n_env, env.state.n_env, Some(1))?;
+                    let views = self.renderer.views(std::slice::from_ref(&cam), env.state.n_env, env.state.n_env, Some(1))?;
                     self.scene = Some((size, views));
                 }
                 let (_, views) = self.scene.as_mut().unwrap();
-                views.set_cameras(self.gpu, &[self.orbit.camera(size.0, size.1)]);
+                views.set_cameras(self.gpu, &[cam]);
                 self.renderer.render(&env.state, views);
                 Ok((views.launches[0].image.clone(), PresentOpt::fit(1, 1, size.0, size.1, 1, ww, wh, bgra, self.background)))
             }
