@@ -91,7 +91,7 @@ impl Student {
         let f = self.encoder.forward(images.reshape([2 * n, 3, h, w]));
         let per_view = f.dims()[1];
         let both = f.reshape([n, 2 * per_view]); // (n, left features | right features)
-        let fused = self.dropout.forward(relu(self.fusion.forward(both.clone())));
+        let fused = self.dropout.forward(super::linear::dense(&self.fusion, both.clone(), true));
         let action = self.action.forward(Tensor::cat(vec![fused, hand], 1));
         let view = |k: usize| self.pose.forward(both.clone().narrow(1, k * per_view, per_view));
         StudentOut { action, pose: [view(0), view(1)] }

@@ -151,7 +151,7 @@ impl Dims {
 
 /// dst (m, n) = a (m, k) b (k, n) [+ dst], every matrix given by its row and column strides.
 #[allow(clippy::too_many_arguments)]
-fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], a: (&[f32], isize, isize), b: (&[f32], isize, isize), accumulate: bool) {
+pub(super) fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], a: (&[f32], isize, isize), b: (&[f32], isize, isize), accumulate: bool) {
     let (a, a_rs, a_cs) = a;
     let (b, b_rs, b_cs) = b;
     // Bounds: the last element each operand touches lies inside it.

@@ -1,9 +1,9 @@
 //! The teacher's networks (docs/recipe.md, stage 1): separate actor and critic MLPs with ReLU, and a Gaussian
 //! policy with one learned standard deviation per action dimension ("scalar" std, as rsl_rl).
 
+use super::linear::dense;
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 const LN_2PI: f32 = 1.837_877_1;
@@ -29,10 +29,7 @@ impl Mlp {
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
-        self.layers.iter().enumerate().fold(x, |h, (i, l)| {
-            let h = l.forward(h);
-            if i < last { relu(h) } else { h }
-        })
+        self.layers.iter().enumerate().fold(x, |h, (i, l)| dense(l, h, i < last))
     }
 }
 
