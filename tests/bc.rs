@@ -56,7 +56,7 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     assert_eq!(ckpts(&dir), vec![2, 3], "every 2 iterations and at the end");
     assert!(dir.join("config.toml").is_file());
     let tags = scalars(&dir);
-    for tag in ["Loss/action", "Loss/pose", "Loss/total", "Loss/learning_rate", "Buffer/size", "Perf/collection_time", "Perf/update_time", "Perf/total_fps", "Perf/resident_mib", "Train/student_action_fraction"] {
+    for tag in ["Loss/action", "Loss/pose", "Loss/action_new", "Loss/total", "Loss/learning_rate", "Buffer/size", "Perf/collection_time", "Perf/update_time", "Perf/total_fps", "Perf/resident_mib", "Train/student_action_fraction"] {
         let steps: Vec<i64> = tags.iter().filter(|(t, _)| t == tag).map(|(_, s)| *s).collect();
         assert_eq!(steps, vec![1, 2, 3], "{tag}: the first iteration, every log_interval (2), the last");
     }
@@ -77,6 +77,10 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     assert_eq!(doc["stage"], "bc");
     assert!(doc["checkpoint"].as_str().unwrap().ends_with("checkpoint_4.ckpt"));
     assert_eq!(doc["envs"].as_array().unwrap().len(), 2);
+    for e in doc["envs"].as_array().unwrap() {
+        let seen = e["box_seen_error"].as_f64().unwrap_or_else(|| panic!("the student's box error in {e}"));
+        assert!(seen.is_finite() && seen > 0.0, "{seen}");
+    }
 }
 
 #[test]

@@ -106,6 +106,7 @@ fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
         let lift = e["lift"].as_f64().unwrap();
         assert!((lift - (e["box_height"]["lift"].as_f64().unwrap() - z0)).abs() < 1e-6);
         assert!(e["keypoint_distance"].as_f64().unwrap() > 0.0);
+        assert!(e.get("box_seen_error").is_none(), "the teacher has no pose head");
         assert_eq!(e["success"].as_bool().unwrap(), e["failure"].is_null());
     }
     // the same seed, the same evaluation

@@ -121,6 +121,10 @@ struct EnvReport {
     /// box rose less than 2 cm), "slip" (it rose, but is not high enough or not between the fingers
     /// at the end of the lift).
     failure: Option<&'static str>,
+    /// The student only: how far (m) its pose head placed the box from the box's centre at the
+    /// policy's last step (the two views' estimates averaged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    box_seen_error: Option<f32>,
 }
 
 #[derive(Serialize)]
@@ -239,13 +243,17 @@ impl Policy {
     }
 
     /// The deterministic action (the teacher's mean; the student in inference mode) for the state
-    /// `obs` describes.
-    pub fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> Tensor<2> {
+    /// `obs` describes; for the student also how far (m) its pose head places the box from where it
+    /// is, (n): the two views' position estimates averaged.
+    pub fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> (Tensor<2>, Option<Tensor<1>>) {
         match self {
-            Policy::Teacher(actor) => actor.forward(obs.to_device(dev)),
+            Policy::Teacher(actor) => (actor.forward(obs.to_device(dev)), None),
             Policy::Student(student, cams) => {
                 let v = cams.vision(env);
-                student.forward(v.images.to_device(dev), v.hand.to_device(dev)).action
+                let out = student.forward(v.images.to_device(dev), v.hand.to_device(dev));
+                let [left, right] = out.pose.map(|p| p.narrow(1, 0, 3));
+                let off = (left + right) * 0.5 - v.box_pose.to_device(dev).narrow(1, 0, 3);
+                (out.action, Some(off.square().sum_dim(1).sqrt().squeeze_dim::<1>(1)))
             }
         }
     }
@@ -356,6 +364,8 @@ struct Evaluation {
     start: Vec<Snapshot>,
     ends: Vec<Vec<Snapshot>>,
     reached: Vec<[f32; 7]>,
+    /// The student's: Policy::act's box error at the policy's last step.
+    seen_error: Option<Vec<f32>>,
     bar: indicatif::ProgressBar,
     t0: Instant,
 }
@@ -396,10 +406,11 @@ impl Evaluation {
             r.frame(&self.env, k)?;
         }
         if k < self.policy_steps {
-            let action = self.policy.act(&self.env, self.obs.clone(), &self.nn);
+            let (action, seen) = self.policy.act(&self.env, self.obs.clone(), &self.nn);
             let gpu = self.env.sim.gpu;
             self.obs = self.env.step(action.to_device(&gpu.device))?.obs.policy()?;
             if k + 1 == self.policy_steps {
+                self.seen_error = seen.map(|t| t.into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))).transpose()?;
                 self.ends.push(self.snapshot()?);
                 self.reached = self.ends[0].iter().map(|s| s.hand).collect();
                 self.phase_done(Phase::Policy);
@@ -488,7 +499,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
     let obs = Tensor::zeros([1, 1], &gpu.device);
     let bar = super::progress::steps(total, Phase::Policy.name());
-    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, start: vec![], ends: vec![], reached: vec![], bar, t0 };
+    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
     ev.begin()?;
     match (!args.headless).then(crate::viewer::display) {
         Some(Ok(el)) => {
@@ -506,7 +517,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     }
     ev.bar.finish_and_clear();
 
-    let Evaluation { env, script, start, ends, recorder, .. } = ev;
+    let Evaluation { env, script, start, ends, recorder, seen_error, .. } = ev;
     let envs: Vec<EnvReport> = (0..inp.n_env)
         .map(|i| {
             let (s0, pol, lift) = (&start[i], &ends[0][i], &ends[2][i]);
@@ -532,6 +543,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
                 lift: rise,
                 success,
                 failure,
+                box_seen_error: seen_error.as_ref().map(|e| e[i]),
             }
         })
         .collect();

@@ -73,6 +73,9 @@ pub fn read(path: &Path, cfg: &BcConfig, image: [usize; 3]) -> Result<Blocks<Hea
 struct Window {
     steps: f32,
     student_steps: f32,
+    /// The student's action error against the teacher's on the steps just collected, before they
+    /// enter the buffer (summed squared error over the action's dimensions).
+    new_error: f32,
     episodes: f32,
     episode_return: f32,
     episode_length: f32,
@@ -169,12 +172,14 @@ impl<E: VisionEnv> Distiller<E> {
             let t0 = Instant::now();
             let student = self.bc.model.valid();
             let zero = || Tensor::<1>::zeros([1], &nn);
-            let (mut used, mut episodes, mut ret, mut len) = (zero(), zero(), zero(), zero());
+            let (mut used, mut new_error, mut episodes, mut ret, mut len) = (zero(), zero(), zero(), zero(), zero());
             for _ in 0..cfg.steps_per_env {
                 let v = self.env.vision()?;
                 let (images, hand, box_pose) = (keep(v.images, &nn), keep(v.hand, &nn), keep(v.box_pose, &nn));
                 let teacher = self.teacher.forward(obs.clone());
-                let (act, student_ran) = dagger(student.forward(images.clone(), hand.clone()).action, teacher.clone(), cfg.dagger_threshold);
+                let student_act = student.forward(images.clone(), hand.clone()).action;
+                new_error = new_error + (student_act.clone() - teacher.clone()).square().sum();
+                let (act, student_ran) = dagger(student_act, teacher.clone(), cfg.dagger_threshold);
                 self.buffer.push(Batch { images, hand, box_pose, teacher });
                 let step = self.env.step(act.to_device(&self.env_device))?;
                 used = used + student_ran.sum();
@@ -190,6 +195,7 @@ impl<E: VisionEnv> Distiller<E> {
             let w = &mut self.window;
             w.steps += steps as f32;
             w.student_steps += student_steps;
+            w.new_error += read(new_error);
             w.episodes += read(episodes);
             w.episode_return += read(ret);
             w.episode_length += read(len);
@@ -225,6 +231,9 @@ impl<E: VisionEnv> Distiller<E> {
                 let t = &mut self.writer;
                 t.scalar("Loss/action", it, action_loss)?;
                 t.scalar("Loss/pose", it, pose_loss)?;
+                // Loss/action's measure on states the student has not trained on yet: with a small
+                // buffer (few box placements) it shows memorising where Loss/action cannot.
+                t.scalar("Loss/action_new", it, w.new_error / (w.steps * self.env.num_actions() as f32))?;
                 t.scalar("Loss/total", it, action_loss + pose_loss)?;
                 t.scalar("Loss/learning_rate", it, cfg.learning_rate as f32)?;
                 t.scalar("Buffer/size", it, filled as f32)?;
