@@ -56,6 +56,8 @@ pub fn dense(layer: &Linear, x: Tensor<2>, relu: bool) -> Tensor<2> {
 /// Rows per block: one block's activations and gradients stay in cache, and a fixed split keeps
 /// the gradient sums in the same order on every run, whatever the threads do.
 const ROWS: usize = 512;
+/// Row blocks of the backward pass are summed in this many partial weight gradients.
+const LANES: usize = 8;
 
 impl DenseBackend for Flex {
     fn dense(x: FlexTensor, weight: FlexTensor, bias: FlexTensor, relu: bool) -> FlexTensor {
@@ -77,15 +79,19 @@ impl DenseBackend for Flex {
         let ((xs, x), (ws, w), (_, y), (_, g)) = (values(&x), values(&weight), values(&y), values(&grad));
         let (n, k, o) = (xs[0], xs[1], ws[1]);
         let mut dx = vec![0f32; if input_grad { n * k } else { 0 }];
-        let blocks: Vec<Option<&mut [f32]>> = if input_grad { dx.chunks_mut(ROWS * k).map(Some).collect() } else { (0..n.div_ceil(ROWS)).map(|_| None).collect() };
-        // Per block: its dz (the gradient before ReLU), its share of dW and db, its rows of dx.
-        let partial: Vec<(Vec<f32>, Vec<f32>)> = blocks
+        // Blocks go to LANES lanes of consecutive blocks; a lane sums its blocks' dW and db in one
+        // pair of buffers, and the lanes are added in order (fixed, whatever the threads do).
+        let per_lane = n.div_ceil(ROWS).div_ceil(LANES).max(1);
+        let lanes: Vec<Option<&mut [f32]>> = if input_grad { dx.chunks_mut(per_lane * ROWS * k).map(Some).collect() } else { (0..n.div_ceil(per_lane * ROWS)).map(|_| None).collect() };
+        let partial: Vec<(Vec<f32>, Vec<f32>)> = lanes
             .into_par_iter()
             .enumerate()
-            .map_init(
-                || vec![0f32; ROWS * o],
-                |buf, (i, dx)| {
-                    let (at, rows) = (i * ROWS, ROWS.min(n - i * ROWS));
+            .map(|(lane, mut dx)| {
+                let (mut dw, mut db, mut buf) = (vec![0f32; k * o], vec![0f32; o], vec![0f32; if relu { ROWS * o } else { 0 }]);
+                let first = lane * per_lane * ROWS;
+                for (j, at) in (first..n.min(first + per_lane * ROWS)).step_by(ROWS).enumerate() {
+                    let rows = ROWS.min(n - at);
+                    // dz: the gradient before ReLU
                     let g = &g[at * o..][..rows * o];
                     let dz: &[f32] = if relu {
                         let dz = &mut buf[..rows * o];
@@ -94,18 +100,16 @@ impl DenseBackend for Flex {
                     } else {
                         g
                     };
-                    // dW (k, o) = x^T (k, rows) dz (rows, o)
-                    let mut dw = vec![0f32; k * o];
-                    matmul(k, o, rows, &mut dw, (&x[at * k..][..rows * k], 1, k as isize), (dz, o as isize, 1), false);
-                    let mut db = vec![0f32; o];
+                    // dW (k, o) += x^T (k, rows) dz (rows, o)
+                    matmul(k, o, rows, &mut dw, (&x[at * k..][..rows * k], 1, k as isize), (dz, o as isize, 1), j > 0);
                     dz.chunks(o).for_each(|row| db.iter_mut().zip(row).for_each(|(b, v)| *b += v));
-                    if let Some(dx) = dx {
+                    if let Some(dx) = dx.as_deref_mut() {
                         // dx (rows, k) = dz (rows, o) W^T (o, k)
-                        matmul(rows, k, o, dx, (dz, o as isize, 1), (&w, 1, o as isize), false);
+                        matmul(rows, k, o, &mut dx[j * ROWS * k..][..rows * k], (dz, o as isize, 1), (&w, 1, o as isize), false);
                     }
-                    (dw, db)
-                },
-            )
+                }
+                (dw, db)
+            })
             .collect();
         let (mut dw, mut db) = (vec![0f32; k * o], vec![0f32; o]);
         for (pw, pb) in partial {
