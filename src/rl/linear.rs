@@ -2,7 +2,7 @@
 //! backend (Flex): forward and backward work on blocks of rows in parallel, one matrix product per
 //! block and operand taken by its strides. Composed of Burn's ops on Flex, a layer costs a
 //! transposed copy per product, a tensor for the bias sum, one for the ReLU and one for its mask,
-//! each allocated and zeroed afresh: half of the teacher's PPO update went there, around the
+//! each allocated and zeroed afresh: over a third of the teacher's PPO update went there, around the
 //! products themselves (README, "Figures"). Other backends (the GPU) keep Burn's ops.
 //!
 //! | tensor | shape  | meaning                                     |
@@ -53,10 +53,11 @@ pub fn dense(layer: &Linear, x: Tensor<2>, relu: bool) -> Tensor<2> {
     }
 }
 
-/// Rows per block: one block's activations and gradients stay in cache, and a fixed split keeps
-/// the gradient sums in the same order on every run, whatever the threads do.
+/// Rows per block: one block's activations and gradients stay in cache.
 const ROWS: usize = 512;
-/// Row blocks of the backward pass are summed in this many partial weight gradients.
+/// The backward pass gives each of this many lanes a run of consecutive blocks, whose weight and bias
+/// gradients it sums; the lanes are added in order, so the sums are the same on every run, whatever
+/// the threads do.
 const LANES: usize = 8;
 
 impl DenseBackend for Flex {
@@ -79,8 +80,6 @@ impl DenseBackend for Flex {
         let ((xs, x), (ws, w), (_, y), (_, g)) = (values(&x), values(&weight), values(&y), values(&grad));
         let (n, k, o) = (xs[0], xs[1], ws[1]);
         let mut dx = vec![0f32; if input_grad { n * k } else { 0 }];
-        // Blocks go to LANES lanes of consecutive blocks; a lane sums its blocks' dW and db in one
-        // pair of buffers, and the lanes are added in order (fixed, whatever the threads do).
         let per_lane = n.div_ceil(ROWS).div_ceil(LANES).max(1);
         let lanes: Vec<Option<&mut [f32]>> = if input_grad { dx.chunks_mut(per_lane * ROWS * k).map(Some).collect() } else { (0..n.div_ceil(per_lane * ROWS)).map(|_| None).collect() };
         let partial: Vec<(Vec<f32>, Vec<f32>)> = lanes
