@@ -201,9 +201,10 @@ mod tests {
     fn matches_burns_linear_and_relu_and_their_gradients() {
         let dev = Device::flex().autodiff();
         let u = Distribution::Uniform(-1.0, 1.0);
-        // One block, a block boundary with a short last block (1100 = 2 x 512 + 76), and the
-        // teacher's first layer (14 inputs).
-        for (n, k, o, relu) in [(5, 3, 4, true), (1100, 37, 19, true), (1100, 37, 19, false), (600, 14, 256, true)] {
+        // One block, a block boundary with a short last block (1100 = 2 x 512 + 76), the teacher's
+        // first layer (14 inputs), and lanes of two blocks each, the last lane one short block
+        // (4400 rows: 9 blocks over 8 lanes).
+        for (n, k, o, relu) in [(5, 3, 4, true), (1100, 37, 19, true), (1100, 37, 19, false), (600, 14, 256, true), (4400, 7, 5, true)] {
             let layer = LinearConfig::new(k, o).init(&dev);
             let x = Tensor::<2>::random([n, k], u, &dev).require_grad();
             let (ours, theirs) = (dense(&layer, x.clone(), relu), burns(&layer, x.clone(), relu));
