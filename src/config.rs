@@ -660,6 +660,17 @@ mod tests {
     }
 
     #[test]
+    fn student_100envs_changes_only_the_placements() {
+        let cfg = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_100envs.toml"))).unwrap();
+        let d = Config::default();
+        assert_eq!((cfg.bc.num_envs, cfg.bc.buffer_steps), (100, 100));
+        assert_eq!(cfg.bc.num_envs * cfg.bc.buffer_steps, d.bc.num_envs * d.bc.buffer_steps, "same buffer size");
+        let mut back = cfg.clone();
+        (back.bc.num_envs, back.bc.buffer_steps) = (d.bc.num_envs, d.bc.buffer_steps);
+        assert_eq!(back, d);
+    }
+
+    #[test]
     fn unknown_key_is_an_error() {
         let err = Config::from_toml("[robot]\ndampng = 1.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("dampng"), "{err:#}");
