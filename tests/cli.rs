@@ -129,7 +129,9 @@ fn bench_json_has_the_contract_fields() {
     for k in ["cpu_env_steps_per_s", "speedup"] {
         assert!(!v[k].is_null(), "missing {k}: {v}");
     }
-    bench_json("env", "env_steps_per_s", &[]);
+    let v = bench_json("env", "env_steps_per_s", &["--repeat", "2"]);
+    assert_eq!(v["repeat"].as_u64(), Some(2), "{v}");
+    assert!(v["stages_ms"]["dynamics"].as_f64().unwrap() > 0.0, "{v}");
     let v = bench_json("render", "frames_per_s", &[]);
     assert_eq!((v["frames"].as_u64(), v["width"].as_u64(), v["height"].as_u64(), v["cameras"].as_u64()), (Some(128), Some(64), Some(64), Some(2)));
     let v = bench_json("bc", "collect_steps_per_s", &["--batch", "8"]);

@@ -249,6 +249,7 @@ fn bad_command_line_values_exit_2_and_write_nothing() {
         (&["render"], "--scale", &["0", "-1", "abc", "65", "99999999999999999999999"]),
         (&["bench", "env"], "--envs", &counts),
         (&["bench", "env"], "--steps", &counts),
+        (&["bench", "env"], "--repeat", &counts),
         (&["trace", "--output", "out.json"], "--input", &["", "missing.json", "/"]),
     ];
     let mut cases = 0;

@@ -13,6 +13,8 @@
 //! collection: --envs environments stepped under the teacher's and the student's actions with the
 //! student's views rendered every step.
 //! all: each of them in turn, at its own default size unless --envs is given.
+//! `--repeat R` (physics, env, render): the GPU timings (the whole and each stage) are taken R times
+//! and the fastest is reported, as "repeat" says; the CPU twin runs once.
 //! `--json` prints one object on stdout (all: one per line): bench, envs, steps, seconds, env_steps_per_s, adapter,
 //! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env substeps and
 //! stages_ms (each stage of the step alone, ms per call); for render frames, frames_per_s, width,
@@ -46,6 +48,9 @@ pub struct Args {
     /// Wall-clock budget of the CPU twin (s): it runs up to --steps steps, at least one.
     #[arg(long, default_value_t = 2.0)]
     pub cpu_seconds: f64,
+    /// physics, env, render: time the steps this many times and report the fastest.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
     /// One JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -69,8 +74,8 @@ pub enum What {
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
-    if args.envs == Some(0) || args.steps == 0 {
-        return Err(crate::config::InputError::msg("--envs and --steps must be at least 1"));
+    if args.envs == Some(0) || args.steps == 0 || args.repeat == 0 {
+        return Err(crate::config::InputError::msg("--envs, --steps and --repeat must be at least 1"));
     }
     let one = |what: &What| {
         let n = args.envs.unwrap_or(match what {
@@ -94,22 +99,27 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
 }
 
 /// Times `steps` calls of `f` after `warmup` untimed ones, the GPU finished at both ends (a bar on a
-/// terminal meanwhile).
-fn timed(gpu: &crate::gpu::Gpu, warmup: usize, steps: usize, mut f: impl FnMut()) -> Result<f64> {
-    let bar = super::progress::steps(warmup + steps, "bench");
+/// terminal meanwhile); with --repeat R, the fastest of R such timings (on a shared machine the
+/// slower ones measure the neighbours).
+fn timed(gpu: &crate::gpu::Gpu, args: &Args, warmup: usize, steps: usize, mut f: impl FnMut()) -> Result<f64> {
+    let bar = super::progress::steps(warmup + steps * args.repeat, "bench");
     for _ in 0..warmup {
         f();
         bar.inc(1);
     }
-    gpu.sync()?;
-    let t0 = Instant::now();
-    for _ in 0..steps {
-        f();
-        bar.inc(1);
+    let mut best = f64::INFINITY;
+    for _ in 0..args.repeat {
+        gpu.sync()?;
+        let t0 = Instant::now();
+        for _ in 0..steps {
+            f();
+            bar.inc(1);
+        }
+        gpu.sync()?;
+        best = best.min(t0.elapsed().as_secs_f64());
     }
-    gpu.sync()?;
     bar.finish_and_clear();
-    Ok(t0.elapsed().as_secs_f64())
+    Ok(best)
 }
 
 fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
@@ -117,7 +127,7 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     env.reset(true)?;
     let device = env.sim.gpu.device.clone();
     let random_actions = || Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
-    let seconds = timed(env.sim.gpu, args.warmup, args.steps, || {
+    let seconds = timed(env.sim.gpu, args, args.warmup, args.steps, || {
         env.step(random_actions()).expect("actions have the env's shape");
     })?;
     let rate = (n * args.steps) as f64 / seconds;
@@ -126,7 +136,7 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let (sim, state) = (&env.sim, &env.state);
     let action = sim.gpu.handle(random_actions());
     let k = args.steps.max(1);
-    let ms = |f: &mut dyn FnMut()| timed(sim.gpu, 1, k, f).map(|s| s * 1e3 / k as f64);
+    let ms = |f: &mut dyn FnMut()| timed(sim.gpu, args, 1, k, f).map(|s| s * 1e3 / k as f64);
     let stages = [
         ("actions", ms(&mut || drop(sim.gpu.handle(random_actions())))?),
         ("ik", ms(&mut || sim.ik_step(state, &action))?),
@@ -141,7 +151,7 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
         println!(
             "{}",
             json!({"bench": "env", "envs": n, "steps": args.steps, "seconds": seconds, "env_steps_per_s": rate,
-                   "adapter": adapter.name, "backend": format!("{:?}", adapter.backend), "substeps": sim.substeps, "stages_ms": stages_ms})
+                   "adapter": adapter.name, "backend": format!("{:?}", adapter.backend), "substeps": sim.substeps, "stages_ms": stages_ms, "repeat": args.repeat})
         );
     } else {
         println!("grasp env on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
@@ -154,7 +164,7 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
 fn render(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let (env, renderer) = super::render::reset_scene(cfg, n)?;
     let views = renderer.student(n)?;
-    let seconds = timed(env.sim.gpu, args.warmup, args.steps, || renderer.render(&env.state, &views))?;
+    let seconds = timed(env.sim.gpu, args, args.warmup, args.steps, || renderer.render(&env.state, &views))?;
     let frames = n * args.steps;
     let rate = frames as f64 / seconds;
     let [_, ch, h, w] = views.shape;
@@ -164,7 +174,7 @@ fn render(cfg: &Config, args: &Args, n: usize) -> Result<()> {
             "{}",
             json!({"bench": "render", "envs": n, "steps": args.steps, "seconds": seconds, "frames": frames, "frames_per_s": rate,
                    "width": w, "height": h, "cameras": ch / 3, "triangles": renderer.tris.len(),
-                   "adapter": adapter.name, "backend": format!("{:?}", adapter.backend)})
+                   "adapter": adapter.name, "backend": format!("{:?}", adapter.backend), "repeat": args.repeat})
         );
     } else {
         println!(
@@ -308,7 +318,7 @@ fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let state = sim.state(n)?;
     state.set_qpos(sim.gpu, &qpos);
     state.set_ctrl(sim.gpu, &ctrl);
-    let seconds = timed(sim.gpu, args.warmup, args.steps, || sim.step(&state))?;
+    let seconds = timed(sim.gpu, args, args.warmup, args.steps, || sim.step(&state))?;
 
     let (cpu_steps, cpu_seconds) = cpu_twin(&sim, &qpos, &ctrl, args.steps, Duration::from_secs_f64(args.cpu_seconds));
     let rate = (n * args.steps) as f64 / seconds;
@@ -321,6 +331,7 @@ fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
                 "bench": "physics", "envs": n, "steps": args.steps, "seconds": seconds, "env_steps_per_s": rate,
                 "adapter": adapter.name, "backend": format!("{:?}", adapter.backend),
                 "cpu_steps": cpu_steps, "cpu_seconds": cpu_seconds, "cpu_env_steps_per_s": cpu_rate, "speedup": rate / cpu_rate,
+                "repeat": args.repeat,
             })
         );
     } else {
