@@ -41,6 +41,8 @@ var<private> inert: array<mat3x3<f32>, MAX_BODY>; // body inertia about its cent
 var<private> cmass: array<f32, MAX_BODY>;          // subtree mass
 var<private> cmc: array<vec3<f32>, MAX_BODY>;      // subtree mass times centre of mass, world
 var<private> cio: array<mat3x3<f32>, MAX_BODY>;    // subtree inertia about the world origin
+var<private> sw: array<vec3<f32>, MAX_BODY>;       // motion(b) of every body, once: the walk to
+var<private> sv: array<vec3<f32>, MAX_BODY>;       // the root in mass_matrix reuses each ~5 times
 
 // A joint's motion: angular velocity and the velocity of the point at the world origin, per unit qdot.
 struct Motion {
@@ -81,6 +83,9 @@ fn mass_matrix(nv: u32) {
         let cc = mat3x3<f32>(c * c.x, c * c.y, c * c.z);
         let id = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
         cio[b] = inert[b] + (id * dot(c, c) - cc) * m;
+        let s = motion(b);
+        sw[b] = s.w;
+        sv[b] = s.v;
     }
     for (var k = 0u; k < n_body(); k++) {
         let b = n_body() - 1u - k;
@@ -96,15 +101,13 @@ fn mass_matrix(nv: u32) {
         if bodies[b].jnt_type == JNT_FIXED || i >= nv {
             continue;
         }
-        let s = motion(b);
-        let l = cio[b] * s.w + cross(cmc[b], s.v);     // angular momentum about the origin
-        let p = cmass[b] * s.v + cross(s.w, cmc[b]);   // linear momentum
+        let l = cio[b] * sw[b] + cross(cmc[b], sv[b]);     // angular momentum about the origin
+        let p = cmass[b] * sv[b] + cross(sw[b], cmc[b]);   // linear momentum
         var k = i32(b);
         for (var guard = 0u; k >= 0 && guard < MAX_BODY; guard++) {
             let j = bodies[k].dof_adr;
             if bodies[k].jnt_type != JNT_FIXED && j < nv {
-                let sj = motion(u32(k));
-                let v = dot(sj.w, l) + dot(sj.v, p);
+                let v = dot(sw[k], l) + dot(sv[k], p);
                 lin_a[i * nv + j] = v;
                 lin_a[j * nv + i] = v;
             }
