@@ -279,7 +279,7 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let mut obs = env.reset(false)?.policy()?;
     let mut step = || -> Result<()> {
         let v = env.vision()?;
-        let (act, _) = dagger(net.forward(v.images.to_device(&nn), v.hand.to_device(&nn)).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
+        let (act, _, _) = dagger(net.forward(v.images.to_device(&nn), v.hand.to_device(&nn)).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
         obs = env.step(act.to_device(&gpu.device))?.obs.policy()?;
         Ok(())
     };

@@ -311,11 +311,13 @@ pub fn pose_loss(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
 }
 
 /// The DAgger fallback: per environment, the student's action where it is within `threshold` of the
-/// teacher's, else the teacher's. Returns the executed actions (n, 6) and 1.0 where the student's ran.
-pub fn dagger(student: Tensor<2>, teacher: Tensor<2>, threshold: f32) -> (Tensor<2>, Tensor<1>) {
-    let near = (student.clone() - teacher.clone()).square().sum_dim(1).sqrt().lower_elem(threshold); // (n, 1)
+/// teacher's, else the teacher's. Returns the executed actions (n, 6), 1.0 where the student's ran,
+/// and the squared distance between the two actions (n).
+pub fn dagger(student: Tensor<2>, teacher: Tensor<2>, threshold: f32) -> (Tensor<2>, Tensor<1>, Tensor<1>) {
+    let sq = (student.clone() - teacher.clone()).square().sum_dim(1); // (n, 1)
+    let near = sq.clone().sqrt().lower_elem(threshold);
     let used = near.clone().float().squeeze_dim::<1>(1);
-    (teacher.mask_where(near.expand(student.dims()), student), used)
+    (teacher.mask_where(near.expand(student.dims()), student), used, sq.squeeze_dim::<1>(1))
 }
 
 /// Losses of one update (means over the batch), and with `Bc::profile` the seconds its forward
@@ -464,8 +466,9 @@ mod tests {
         let teacher = t2(&[0.0; 12], [2, 6]);
         // env 0 is 0.5 from the teacher, env 1 is 1.5 away
         let student = t2(&[0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.9, 1.2, 0.0, 0.0], [2, 6]);
-        let (act, used) = dagger(student, teacher, 1.0);
+        let (act, used, sq) = dagger(student, teacher, 1.0);
         assert_eq!(vals(used), vec![1.0, 0.0]);
+        assert!(vals(sq).iter().zip([0.25, 2.25]).all(|(a, b)| (a - b).abs() < 1e-6));
         assert_eq!(vals(act), vec![0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     }
 

@@ -178,8 +178,8 @@ impl<E: VisionEnv> Distiller<E> {
                 let (images, hand, box_pose) = (keep(v.images, &nn), keep(v.hand, &nn), keep(v.box_pose, &nn));
                 let teacher = self.teacher.forward(obs.clone());
                 let student_act = student.forward(images.clone(), hand.clone()).action;
-                new_error = new_error + (student_act.clone() - teacher.clone()).square().sum();
-                let (act, student_ran) = dagger(student_act, teacher.clone(), cfg.dagger_threshold);
+                let (act, student_ran, sq) = dagger(student_act, teacher.clone(), cfg.dagger_threshold);
+                new_error = new_error + sq.sum();
                 self.buffer.push(Batch { images, hand, box_pose, teacher });
                 let step = self.env.step(act.to_device(&self.env_device))?;
                 used = used + student_ran.sum();
