@@ -145,6 +145,18 @@ fn bench_json_has_the_contract_fields() {
 }
 
 #[test]
+fn bench_env_under_a_teacher_names_it_and_refuses_one_of_other_sizes() {
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/rsl_rl");
+    let pt = data.join("model_v5.pt");
+    let v = bench_json("env", "env_steps_per_s", &["--policy", pt.to_str().unwrap(), "--config", data.join("config.toml").to_str().unwrap()]);
+    assert_eq!(v["policy"].as_str(), Some(pt.to_str().unwrap()), "{v}");
+    assert!(bench_json("env", "env_steps_per_s", &[])["policy"].is_null());
+    // without that config the defaults' sizes apply, which the fixture's actor does not have
+    let o = bin().args(["bench", "env", "--envs", "8", "--steps", "1", "--policy"]).arg(&pt).output().unwrap();
+    common::rejected(&o, "a teacher of other sizes", "model_v5.pt");
+}
+
+#[test]
 fn bench_all_prints_one_object_per_benchmark() {
     let o = bin().args(["bench", "all", "--envs", "8", "--steps", "2", "--warmup", "1", "--batch", "8", "--cpu-seconds", "0.01", "--json"]).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

@@ -1,7 +1,9 @@
 //! `grasp-gpu bench physics|env|render|ppo|bc|all --envs N --steps K [--json]`: throughput on the GPU.
 //! physics: substeps + kinematics + Jacobian, next to the single-thread CPU twin in the same run.
 //! env: the grasp task's whole step (action IK, physics, task, kinematics) under random actions
-//! drawn by Burn on the device each step.
+//! drawn by Burn on the device each step; with --policy FILE under a teacher's actions instead (its
+//! mean, on the networks' device, observations read back every step as training does): the states
+//! training collects, the gripper around the box among them, where random actions rarely go.
 //! render: the student's stereo pair of every environment (one frame = both images of one
 //! environment), rendered --steps times from a reset scene.
 //! ppo: one PPO update of the teacher's actor and critic on one mini-batch of a rollout of --envs
@@ -16,7 +18,8 @@
 //! `--repeat R` (physics, env, render): the GPU timings (the whole and each stage) are taken R times
 //! and the fastest is reported, as "repeat" says; the CPU twin runs once.
 //! `--json` prints one object on stdout (all: one per line): bench, envs, steps, seconds, env_steps_per_s, adapter,
-//! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env substeps and
+//! backend; for physics cpu_steps, cpu_seconds, cpu_env_steps_per_s, speedup; for env policy (the
+//! --policy file, or null), substeps and
 //! stages_ms (each stage of the step alone, ms per call); for render frames, frames_per_s, width,
 //! height, cameras, triangles; for ppo update_ms, updates, batch, device; for bc update_ms, updates,
 //! collect_steps_per_s (seconds: the timed collection), device, batch. A public contract: extend only.
@@ -57,7 +60,11 @@ pub struct Args {
     /// bc: samples in the timed mini-batch (the recipe: a tenth of the full buffer of 1000 x 10).
     #[arg(long, default_value_t = 1000)]
     pub batch: usize,
-    /// ppo, bc: where the networks run.
+    /// env: a teacher checkpoint (ours or an rsl_rl .pt, of the configuration's [ppo] sizes) acts
+    /// instead of random actions; --steps 300 --warmup 0 times whole episodes from a reset.
+    #[arg(long)]
+    pub policy: Option<std::path::PathBuf>,
+    /// ppo, bc, env --policy: where the networks run.
     #[arg(long, value_enum, default_value_t = super::train::NnDevice::Auto)]
     pub nn_device: super::train::NnDevice,
 }
@@ -124,17 +131,27 @@ fn timed(gpu: &crate::gpu::Gpu, args: &Args, warmup: usize, steps: usize, mut f:
 
 fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let mut env = GraspEnv::new(cfg, n)?;
-    env.reset(true)?;
+    let (nn, _) = args.nn_device.pick(env.sim.gpu);
+    let teacher = match &args.policy {
+        Some(path) => Some(crate::rl::checkpoint::load_teacher(path, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), &nn).map_err(crate::config::InputError::wrap)?.actor),
+        None => None,
+    };
+    let mut obs = env.reset(true)?.policy()?;
     let device = env.sim.gpu.device.clone();
     let random_actions = || Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
+    let mut last = random_actions();
     let seconds = timed(env.sim.gpu, args, args.warmup, args.steps, || {
-        env.step(random_actions()).expect("actions have the env's shape");
+        if let Some(actor) = &teacher {
+            last = actor.forward(obs.clone().to_device(&nn)).to_device(&device);
+        }
+        let act = if teacher.is_some() { last.clone() } else { random_actions() };
+        obs = env.step(act).expect("actions have the env's shape").obs.policy().expect("the grasp task has policy observations");
     })?;
     let rate = (n * args.steps) as f64 / seconds;
 
     // Where the time goes: each part of the step alone, milliseconds per call.
     let (sim, state) = (&env.sim, &env.state);
-    let action = sim.gpu.handle(random_actions());
+    let action = sim.gpu.handle(last);
     let k = args.steps.max(1);
     let ms = |f: &mut dyn FnMut()| timed(sim.gpu, args, 1, k, f).map(|s| s * 1e3 / k as f64);
     let stages = [
@@ -150,11 +167,12 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
         let stages_ms: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
         println!(
             "{}",
-            json!({"bench": "env", "envs": n, "steps": args.steps, "seconds": seconds, "env_steps_per_s": rate,
+            json!({"bench": "env", "envs": n, "steps": args.steps, "policy": args.policy.as_ref().map(|p| p.display().to_string()), "seconds": seconds, "env_steps_per_s": rate,
                    "adapter": adapter.name, "backend": format!("{:?}", adapter.backend), "substeps": sim.substeps, "stages_ms": stages_ms, "repeat": args.repeat})
         );
     } else {
-        println!("grasp env on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
+        let actions = args.policy.as_ref().map_or("random actions".to_string(), |p| format!("the actions of {}", p.display()));
+        println!("grasp env on {} ({:?}): {n} envs x {} steps under {actions} in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
         let list: Vec<String> = stages.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
         println!("ms per call (dynamics, collide and solve run {} times a step): {}", sim.substeps, list.join(", "));
     }
