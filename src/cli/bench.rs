@@ -141,11 +141,11 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let random_actions = || Tensor::<2>::random([n, 6], Distribution::Uniform(-1.0, 1.0), &device);
     let mut last = random_actions();
     let seconds = timed(env.sim.gpu, args, args.warmup, args.steps, || {
-        if let Some(actor) = &teacher {
-            last = actor.forward(obs.clone().to_device(&nn)).to_device(&device);
-        }
-        let act = if teacher.is_some() { last.clone() } else { random_actions() };
-        obs = env.step(act).expect("actions have the env's shape").obs.policy().expect("the grasp task has policy observations");
+        last = match &teacher {
+            Some(actor) => actor.forward(obs.clone().to_device(&nn)).to_device(&device),
+            None => random_actions(),
+        };
+        obs = env.step(last.clone()).expect("actions have the env's shape").obs.policy().expect("the grasp task has policy observations");
     })?;
     let rate = (n * args.steps) as f64 / seconds;
 
