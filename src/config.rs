@@ -283,6 +283,9 @@ pub struct BcConfig {
     /// DAgger fallback: an environment executes the student's action where it is within this
     /// (Euclidean) distance of the teacher's, else the teacher's.
     pub dagger_threshold: f32,
+    /// The student that acts, is saved and is evaluated: an exponential moving average of the trained
+    /// weights (and BatchNorm statistics) with this decay per update; 0 takes the trained weights.
+    pub ema_decay: f64,
     /// Steps collected from every environment per iteration, and the FIFO buffer's length in steps
     /// (it holds buffer_steps x num_envs samples).
     pub steps_per_env: usize,
@@ -309,6 +312,7 @@ impl Default for BcConfig {
             learning_rate: 1e-3,
             max_grad_norm: 1.0,
             dagger_threshold: 1.0,
+            ema_decay: 0.0,
             steps_per_env: 24,
             buffer_steps: 1000,
             epochs: 5,
@@ -569,8 +573,8 @@ impl Config {
         if b.num_envs == 0 || b.conv_channels.is_empty() || b.conv_channels.contains(&0) || b.pool == 0 || b.fusion == 0 || b.action_hidden.contains(&0) || b.pose_hidden.contains(&0) {
             bail!("bc: num_envs must be at least 1, conv_channels nonempty, and every width (conv_channels, pool, fusion, action_hidden, pose_hidden) at least 1");
         }
-        if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0) {
-            bail!("bc: dropout must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
+        if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0 && (0.0..1.0).contains(&b.ema_decay)) {
+            bail!("bc: dropout and ema_decay must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
         }
         if [b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches, b.max_iterations, b.log_interval, b.save_interval].contains(&0) {
             bail!("bc: steps_per_env, buffer_steps, epochs, mini_batches, max_iterations, log_interval and save_interval must be at least 1");

@@ -81,6 +81,46 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
         let seen = e["box_seen_error"].as_f64().unwrap_or_else(|| panic!("the student's box error in {e}"));
         assert!(seen.is_finite() && seen > 0.0, "{seen}");
     }
+    // a student of one set of weights has no trained weights besides them
+    let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--trained-weights", "--logs"]).arg(&logs).output().unwrap();
+    rejected(&o, "--trained-weights without a moving average", "holds one set of weights");
+}
+
+/// The box-pose errors eval.json gives for each environment.
+fn seen_errors(dir: &Path) -> Vec<f64> {
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
+    doc["envs"].as_array().unwrap().iter().map(|e| e["box_seen_error"].as_f64().unwrap()).collect()
+}
+
+#[test]
+fn an_averaged_student_keeps_its_trained_weights_resumes_and_evaluates_either() {
+    let logs = tmp("bc", "logs-ema");
+    let cfg = teacher(&logs);
+    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap().replace("[bc]\n", "[bc]\nema_decay = 0.9\n")).unwrap();
+    let o = train_bc(&cfg, &logs, &["--max-iterations", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dir = logs.join("grasp_bc");
+    let ckpt = dir.join("checkpoint_2.ckpt");
+    let b: grasp_gpu::rl::checkpoint::Blocks<serde_json::Value> = grasp_gpu::rl::checkpoint::read_blocks(&ckpt).unwrap();
+    let trained = b.trained.expect("the trained weights beside their average");
+    assert_ne!(trained, b.model, "the average differs from the trained weights");
+
+    let o = train_bc(&cfg, &logs, &["--max-iterations", "3", "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("checkpoint_2.ckpt (iteration 2)"), "{}", stderr(&o));
+    assert_eq!(ckpts(&dir), vec![2, 3]);
+
+    // the average acts by default; --trained-weights evaluates the other set, on the same boxes
+    let eval = |extra: &[&str]| {
+        let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--logs"]).arg(&logs).args(extra).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        seen_errors(&dir)
+    };
+    let (average, trained) = (eval(&[]), eval(&["--trained-weights"]));
+    assert_ne!(average, trained, "two sets of weights see the box alike");
+    assert_eq!(average, eval(&[]), "evaluation is deterministic");
+    let o = bin().args(["eval", "--stage", "rl", "--trained-weights", "--logs"]).arg(&logs).output().unwrap();
+    rejected(&o, "--trained-weights for a teacher", "--stage bc");
 }
 
 #[test]

@@ -58,6 +58,10 @@ pub struct Source {
     /// (.pt); its folder's config.toml applies if there is one (default: the newest in the log folder).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
+    /// The student: the weights as Adam trained them, not their moving average (in a checkpoint
+    /// trained with [bc] ema_decay > 0, which acts with the average by default).
+    #[arg(long)]
+    pub trained_weights: bool,
     /// Where the networks run (as for train).
     #[arg(long, value_enum, default_value_t = NnDevice::Auto)]
     pub nn_device: NnDevice,
@@ -154,6 +158,7 @@ pub(super) struct Inputs {
     pub checkpoint: PathBuf,
     pub dir: PathBuf,
     pub n_env: usize,
+    pub trained_weights: bool,
 }
 
 fn input(msg: String) -> anyhow::Error {
@@ -196,7 +201,10 @@ pub(super) fn inputs(base: &Config, stage: Stage, args: &Source) -> Result<Input
         return Err(input(format!("no saved config.toml beside {}: evaluation runs the configuration training saved", ckpt.display())));
     };
     let (cfg, n_env) = settle(cfg, args)?;
-    Ok(Inputs { cfg, checkpoint: ckpt, dir, n_env })
+    if args.trained_weights && stage != Stage::Bc {
+        return Err(input("--trained-weights picks a student's weights (--stage bc)".into()));
+    }
+    Ok(Inputs { cfg, checkpoint: ckpt, dir, n_env, trained_weights: args.trained_weights })
 }
 
 /// What evaluation changes in a configuration: the box free, `--seed`; and the environments
@@ -236,7 +244,13 @@ impl Policy {
             Stage::Bc => {
                 let cams = Cameras::new(env, cfg)?;
                 let b = distill::read(&inp.checkpoint, &cfg.bc, cams.image_shape())?;
-                let student = checkpoint::load_record(&inp.checkpoint, Student::new(&cfg.bc, dev), b.model)?;
+                // the model block is what acts: the weights' moving average where the fourth block holds the trained ones
+                let weights = match (inp.trained_weights, b.trained) {
+                    (false, _) => b.model,
+                    (true, Some(trained)) => trained,
+                    (true, None) => anyhow::bail!("{}: --trained-weights, but this student holds one set of weights (trained without [bc] ema_decay)", inp.checkpoint.display()),
+                };
+                let student = checkpoint::load_record(&inp.checkpoint, Student::new(&cfg.bc, dev), weights)?;
                 Ok(Policy::Student(student, cams))
             }
         }

@@ -82,7 +82,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         Some(stage) => inputs(base, stage, &args.source)?,
         None => {
             let (cfg, n_env) = settle(base.clone(), &args.source)?;
-            Inputs { cfg, checkpoint: Default::default(), dir: std::path::PathBuf::from("."), n_env }
+            Inputs { cfg, checkpoint: Default::default(), dir: std::path::PathBuf::from("."), n_env, trained_weights: false }
         }
     };
     let el = crate::viewer::display().map_err(|why| InputError::msg(format!("{why}: view needs a window")))?;

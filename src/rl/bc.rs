@@ -12,7 +12,7 @@
 use super::nets::Mlp;
 use super::ppo::{adam, clip_grad_norm};
 use crate::config::BcConfig;
-use burn::module::Module;
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
@@ -226,6 +226,9 @@ impl Buffer {
     pub fn load(&mut self, path: &Path) -> Result<(usize, usize)> {
         let file = path.display();
         let mut b = super::checkpoint::read_file(path, BUFFER_MAGIC, 5)?;
+        if b.len() != 5 {
+            bail!("{file} is corrupt ({} blocks where 5 belong)", b.len());
+        }
         let h: BufferHeader = serde_json::from_slice(&b[0]).with_context(|| format!("{file}: bad header"))?;
         let want = (self.capacity, self.image, format!("{:?}", self.dtype));
         if (h.capacity, h.image, h.dtype.clone()) != want || h.len > h.capacity || h.next >= h.capacity {
@@ -329,12 +332,62 @@ pub struct BcStats {
     pub forward_s: Option<f64>,
 }
 
-/// The student and its optimizer.
+/// An exponential moving average of a student's float tensors, its weights and its BatchNorm running
+/// statistics, off the autodiff graph. After update k (from 0) avg = d avg + (1 - d) trained, with
+/// d = min(decay, (1 + k) / (10 + k)), so that the first updates do not average in the random start.
+/// The two students are matched tensor by tensor in visiting order (one architecture), not by
+/// parameter id, which a checkpoint loaded into a fresh student need not keep.
+pub struct Ema {
+    pub decay: f64,
+    pub updates: usize,
+    /// On the networks' device, without autodiff.
+    pub model: Student,
+}
+
+impl Ema {
+    /// Starts at `trained`'s tensors.
+    pub fn new(trained: &Student, decay: f64) -> Self {
+        Self { decay, updates: 0, model: trained.valid() }
+    }
+
+    pub fn update(&mut self, trained: &Student) {
+        struct Flat(Vec<Tensor<1>>);
+        impl ModuleVisitor for Flat {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                let n = p.shape().num_elements();
+                self.0.push(p.val().reshape([n]));
+            }
+        }
+        struct Blend {
+            trained: std::vec::IntoIter<Tensor<1>>,
+            d: f32,
+        }
+        impl ModuleMapper for Blend {
+            fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+                let new = self.trained.next().expect("the averaged and the trained student have one architecture");
+                p.map(|avg| {
+                    let shape = avg.shape();
+                    (avg.mul_scalar(self.d) + new.reshape(shape).mul_scalar(1.0 - self.d)).detach()
+                })
+            }
+        }
+        // valid() first: it folds the last BatchNorm update into the running statistics
+        let mut flat = Flat(Vec::new());
+        trained.valid().visit(&mut flat);
+        let k = self.updates as f64;
+        let d = self.decay.min((1.0 + k) / (10.0 + k)) as f32;
+        self.model = self.model.clone().map(&mut Blend { trained: flat.0.into_iter(), d });
+        self.updates += 1;
+    }
+}
+
+/// The student, its optimizer and, with [bc] ema_decay > 0, the moving average of its weights.
 pub struct Bc {
     pub cfg: BcConfig,
-    /// On the autodiff variant of `device`.
+    /// On the autodiff variant of `device`: the weights Adam trains.
     pub model: Student,
     pub opt: ModuleOptimizer,
+    pub ema: Option<Ema>,
     pub device: Device,
     /// Wait for the device after the forward pass and time it (`bench bc`; costs a sync).
     pub profile: bool,
@@ -342,7 +395,18 @@ pub struct Bc {
 
 impl Bc {
     pub fn new(cfg: &BcConfig, device: &Device) -> Self {
-        Self { cfg: cfg.clone(), model: Student::new(cfg, &device.clone().autodiff()), opt: adam().init(), device: device.clone(), profile: false }
+        let model = Student::new(cfg, &device.clone().autodiff());
+        let ema = (cfg.ema_decay > 0.0).then(|| Ema::new(&model, cfg.ema_decay));
+        Self { cfg: cfg.clone(), model, opt: adam().init(), ema, device: device.clone(), profile: false }
+    }
+
+    /// The student that acts and is saved for evaluation (inference mode, on `device`): the moving
+    /// average where there is one, else the trained weights.
+    pub fn policy(&self) -> Student {
+        match &self.ema {
+            Some(ema) => ema.model.clone(),
+            None => self.model.valid(),
+        }
     }
 
     /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + the pose
@@ -360,6 +424,9 @@ impl Bc {
         };
         let grads = clip_grad_norm(&self.model, GradientsParams::from_grads(loss.backward(), &self.model), self.cfg.max_grad_norm);
         self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
+        if let Some(ema) = &mut self.ema {
+            ema.update(&self.model);
+        }
         // a device that fails (lavapipe runs out of buffer room on large mini-batches) is an error, not a panic
         let read = |t: Tensor<1>| t.detach().without_autodiff().try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed during the student's update: {e:?}"));
         Ok(BcStats { action_loss: read(action_loss)?, pose_loss: read(pose)?, forward_s })
@@ -521,6 +588,36 @@ mod tests {
             assert!(img[i * 96..(i + 1) * 96].iter().all(|&x| x == h), "sample {i}");
         }
         assert_eq!(buf.bytes(), 6 * (2 * 96 + 4 * 20));
+    }
+
+    /// A small student's fusion weights and first running mean, as numbers.
+    fn watched(s: &Student) -> Vec<f32> {
+        let mut v = vals(s.fusion.weight.val());
+        v.extend(vals(s.encoder.norms[0].running_mean.value()));
+        v
+    }
+
+    #[test]
+    fn the_moving_average_follows_the_trained_weights_and_batch_statistics() {
+        let dev = Device::flex();
+        dev.seed(5);
+        let cfg = BcConfig { conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ema_decay: 0.5, ..BcConfig::default() };
+        let mut bc = Bc::new(&cfg, &dev);
+        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+        let mut avg = watched(&bc.model.valid());
+        for k in 0..3 {
+            bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
+            // d = min(0.5, (1 + k) / (10 + k)): 0.1, 0.18, 0.25
+            let d = (0.5f32).min((1.0 + k as f32) / (10.0 + k as f32));
+            let trained = watched(&bc.model.valid());
+            avg = avg.iter().zip(&trained).map(|(a, t)| d * a + (1.0 - d) * t).collect();
+            let got = watched(&bc.policy());
+            assert!(trained.iter().zip(&got).any(|(t, g)| (t - g).abs() > 1e-4), "update {k}: the average is not just the trained weights");
+            for (i, (g, w)) in got.iter().zip(&avg).enumerate() {
+                assert!((g - w).abs() < 1e-5 * (1.0 + w.abs()), "update {k}, value {i}: {g} vs {w}");
+            }
+        }
+        assert_eq!(bc.ema.as_ref().unwrap().updates, 3);
     }
 
     #[test]

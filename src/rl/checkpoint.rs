@@ -3,10 +3,12 @@
 //! a half-written checkpoint under the final name. The teacher's are model_<iter>.ckpt, the student's
 //! checkpoint_<iter>.ckpt (src/rl/distill.rs), in the same layout.
 //!
-//! Layout: b"GRASPCK1", then three length-prefixed (u64 little-endian) blocks: a JSON header, the
-//! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes); then the
-//! CRC-32C (u32 little-endian) of all the bytes before it, so that a corrupted file is refused, not
-//! loaded with damaged weights (files written before the checksum existed end after the blocks).
+//! Layout: b"GRASPCK1", then length-prefixed (u64 little-endian) blocks: a JSON header, the
+//! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes) and, in a
+//! student whose networks are a moving average of its weights, the trained weights (a record);
+//! then the CRC-32C (u32 little-endian) of all the bytes before it, so that a corrupted file is
+//! refused, not loaded with damaged weights (files written before the checksum existed end after
+//! the blocks).
 
 use super::nets::ActorCritic;
 use super::ppo::Ppo;
@@ -46,9 +48,17 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
 
 /// Writes `header`, `model` and the optimizer `opt` atomically (temporary file, then rename).
 pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer) -> Result<()> {
-    let model = model.into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"))?;
-    let optim = opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
-    write_file(path, MAGIC, &[&serde_json::to_vec(header)?, &model, &optim])
+    write_with(path, header, model, opt, None)
+}
+
+/// `write`, with the weights training continues from where `model` is their moving average.
+pub fn write_with<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer, trained: Option<M>) -> Result<()> {
+    let record = |m: M| m.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"));
+    let mut blocks = vec![serde_json::to_vec(header)?, record(model)?, opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?.to_vec()];
+    if let Some(m) = trained {
+        blocks.push(record(m)?);
+    }
+    write_file(path, MAGIC, &blocks.iter().map(Vec::as_slice).collect::<Vec<_>>())
 }
 
 /// A file of this layout: `magic`, length-prefixed `blocks`, their CRC-32C; written atomically.
@@ -65,7 +75,8 @@ pub(crate) fn write_file(path: &Path, magic: &[u8; 8], blocks: &[&[u8]]) -> Resu
     Ok(())
 }
 
-/// The `n` blocks of a file `write_file` wrote with `magic` (checksum checked where there is one).
+/// The blocks of a file `write_file` wrote with `magic`, at least `n` (checksum checked where there
+/// is one).
 pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Vec<u8>>> {
     let file = path.display();
     let data = std::fs::read(path).with_context(|| format!("cannot read {file}"))?;
@@ -74,7 +85,8 @@ pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Ve
     }
     let mut at = 8;
     let mut blocks = Vec::new();
-    for _ in 0..n {
+    // a block's length takes 8 bytes, the checksum 4: more than 4 bytes left is another block
+    while blocks.len() < n || data.len() - at > 4 {
         let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
         blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
         at += 8 + len;
@@ -88,21 +100,25 @@ pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Ve
     Ok(blocks)
 }
 
-/// A checkpoint's blocks: its header `H`, then the networks' and the optimizer's bytes.
+/// A checkpoint's blocks: its header `H`, the networks' and the optimizer's bytes, and the trained
+/// weights' where the networks are their moving average.
 pub struct Blocks<H> {
     pub header: H,
     pub model: Vec<u8>,
     pub optim: Vec<u8>,
+    pub trained: Option<Vec<u8>>,
 }
 
 /// Reads a checkpoint's blocks (any header type; the caller checks the architecture).
 pub fn read_blocks<H: serde::de::DeserializeOwned>(path: &Path) -> Result<Blocks<H>> {
     let file = path.display();
-    let mut blocks = read_file(path, MAGIC, 3)?;
-    let header: H = serde_json::from_slice(&blocks[0]).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
-    let optim = blocks.pop().unwrap();
-    let model = blocks.pop().unwrap();
-    Ok(Blocks { header, model, optim })
+    let mut blocks = read_file(path, MAGIC, 3)?.into_iter();
+    let header: H = serde_json::from_slice(&blocks.next().unwrap()).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
+    let (model, optim, trained) = (blocks.next().unwrap(), blocks.next().unwrap(), blocks.next());
+    if blocks.next().is_some() {
+        bail!("{file} holds more blocks than a checkpoint has (written by a newer grasp-gpu?)");
+    }
+    Ok(Blocks { header, model, optim, trained })
 }
 
 /// A teacher checkpoint's blocks, its architecture checked against the configuration's.

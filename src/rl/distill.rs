@@ -7,7 +7,7 @@
 //! student, its optimizer and its buffer (a buffer.bin made for another buffer size is left, and the
 //! buffer refills).
 
-use super::bc::{Batch, Bc, Buffer, dagger};
+use super::bc::{Batch, Bc, Buffer, Ema, dagger};
 use super::checkpoint::{self, Blocks, STUDENT};
 use super::env::VisionEnv;
 use super::nets::Mlp;
@@ -16,7 +16,6 @@ use super::runner::{Report, keep, save_or_stop};
 use super::tensorboard::EventWriter;
 use crate::config::BcConfig;
 use anyhow::{Context, Result, bail};
-use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -134,9 +133,22 @@ impl<E: VisionEnv> Distiller<E> {
     pub fn resume(&mut self) -> Result<Option<(PathBuf, String)>> {
         let Some((_, path)) = checkpoint::list(&self.log_dir, STUDENT).pop() else { return Ok(None) };
         let b = read(&path, &self.bc.cfg, self.env.image_shape())?;
-        self.bc.model = checkpoint::load_record(&path, self.bc.model.clone(), b.model)?;
+        // training continues from the trained weights, the fourth block where the model block is their average
+        let (average, trained) = match b.trained {
+            Some(trained) => (Some(b.model), trained),
+            None => (None, b.model),
+        };
+        self.bc.model = checkpoint::load_record(&path, self.bc.model.clone(), trained)?;
         checkpoint::load_optimizer(&path, &mut self.bc.opt, b.optim)?;
         self.iteration = b.header.iteration;
+        if let Some(ema) = &mut self.bc.ema {
+            // an average the checkpoint lacks starts again at the trained weights
+            *ema = Ema::new(&self.bc.model, ema.decay);
+            if let Some(bytes) = average {
+                ema.model = checkpoint::load_record(&path, ema.model.clone(), bytes)?;
+                ema.updates = self.iteration * self.bc.cfg.epochs * self.bc.cfg.mini_batches;
+            }
+        }
         self.rng ^= (self.iteration as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         // The buffer is experience, not state: one that cannot be used costs a refill, not the run.
         let file = self.buffer_file();
@@ -153,10 +165,13 @@ impl<E: VisionEnv> Distiller<E> {
         self.log_dir.join("buffer.bin")
     }
 
-    /// Writes checkpoint_<iteration>.ckpt, then the buffer.
+    /// Writes checkpoint_<iteration>.ckpt (the student that acts, the optimizer and, where the first
+    /// is a moving average, the trained weights), then the buffer.
     pub fn save(&self) -> Result<PathBuf> {
         let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
-        checkpoint::write(&path, &Header::new(&self.bc.cfg, self.env.image_shape(), self.iteration), self.bc.model.clone(), &self.bc.opt)?;
+        let header = Header::new(&self.bc.cfg, self.env.image_shape(), self.iteration);
+        let trained = self.bc.ema.is_some().then(|| self.bc.model.clone());
+        checkpoint::write_with(&path, &header, self.bc.policy(), &self.bc.opt, trained)?;
         self.buffer.save(&self.buffer_file(), self.iteration)?;
         Ok(path)
     }
@@ -170,7 +185,7 @@ impl<E: VisionEnv> Distiller<E> {
         let cfg = self.bc.cfg.clone();
         while self.iteration < until {
             let t0 = Instant::now();
-            let student = self.bc.model.valid();
+            let student = self.bc.policy();
             let zero = || Tensor::<1>::zeros([1], &nn);
             let (mut used, mut new_error, mut episodes, mut ret, mut len) = (zero(), zero(), zero(), zero(), zero());
             for _ in 0..cfg.steps_per_env {
