@@ -31,7 +31,7 @@
 // | 10      | box_vel     | (n_env, 6)       | linear, then angular velocity, world (in, out)    | m/s, rad/s |
 // | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
-// | 13      | efc         | (n_env, nv + 3 MAX_CON, 2, nv + 6) | scratch: rows' J, M^-1 J^T     |            |
+// | 13      | efc         | (nv + 3 MAX_CON, 2, nv + 6, n_env) | scratch: rows' J, M^-1 J^T     |            |
 // Bindings 0 to 5 are declared by the includes (shared/tree.wgsl, shared/joint_space.wgsl).
 
 //!include shared/joint_space.wgsl
@@ -61,11 +61,14 @@ const ROW_BOUND: u32 = 0u;    // lambda >= 0: a joint limit or a contact normal
 const ROW_FRICTION: u32 = 1u; // with the next row: |lambda| <= mu * lambda of the row before
 
 // The rows of this environment's solve. J and M^-1 J^T live in the efc buffer (a GPU thread has
-// little fast memory, and WGSL would zero-fill a private array of this size on every launch).
-// A row's width (nv + 6) and this environment's first slot, kept here: storage may alias, so the
+// little fast memory, and WGSL would zero-fill a private array of this size on every launch),
+// environment fastest: neighbouring threads, which mostly visit the same slot, read neighbouring
+// floats (one memory transaction on a GPU, one cache line on a CPU's SIMD lanes).
+// A row's width (nv + 6), the environments and this one, kept here: storage may alias, so the
 // compiler would reload dims at every access.
 var<private> efc_width: u32;
-var<private> efc_base: u32;
+var<private> efc_envs: u32;
+var<private> efc_env: u32;
 var<private> row_a: array<f32, MAX_ROW>;     // J M^-1 J^T + row_r
 var<private> row_r: array<f32, MAX_ROW>;     // regularisation (softness)
 var<private> row_rhs: array<f32, MAX_ROW>;
@@ -78,11 +81,11 @@ var<private> n_row: u32;
 
 // Slot k of row r's J, and of its M^-1 J^T.
 fn j_at(r: u32, k: u32) -> u32 {
-    return efc_base + (2u * r) * efc_width + k;
+    return ((2u * r) * efc_width + k) * efc_envs + efc_env;
 }
 
 fn c_at(r: u32, k: u32) -> u32 {
-    return efc_base + (2u * r + 1u) * efc_width + k;
+    return ((2u * r + 1u) * efc_width + k) * efc_envs + efc_env;
 }
 
 var<private> vel: array<f32, 22>;  // MAX_DOF + 6: arm, then box
@@ -273,7 +276,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let h = opt.timestep;
     let nv = n_dof();
     efc_width = nv + 6u;
-    efc_base = env * (nv + 3u * MAX_CON) * 2u * efc_width;
+    efc_envs = dims.n_env;
+    efc_env = env;
     nvt = nv + select(0u, 6u, boxes[env].free != 0u);
     for (var i = 0u; i < nv; i++) {
         q[i] = qpos[env * dims.nq + i];

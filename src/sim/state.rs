@@ -14,7 +14,7 @@
 //! | qld          | (n_env, nv, nv)    | Cholesky factor of M + h(D + Kv), lower         |            |
 //! | contacts     | (n_env, MAX_CON)   | Contact: point, gap, normal, friction, bodies   | m          |
 //! | ncon         | (n_env) u32        | valid entries of contacts                      |            |
-//! | efc          | (n_env, nv + 3 MAX_CON, 2, nv + 6) | the solver's scratch: rows' J, M^-1 J^T |    |
+//! | efc          | (nv + 3 MAX_CON, 2, nv + 6, n_env) | the solver's scratch: rows' J, M^-1 J^T |    |
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
 //! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
