@@ -75,6 +75,7 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     assert!(o.status.success(), "{}", stderr(&o));
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
     assert_eq!(doc["stage"], "bc");
+    assert_eq!(doc["weights"], "trained", "a student of one set of weights");
     assert!(doc["checkpoint"].as_str().unwrap().ends_with("checkpoint_4.ckpt"));
     assert_eq!(doc["envs"].as_array().unwrap().len(), 2);
     for e in doc["envs"].as_array().unwrap() {
@@ -86,10 +87,10 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     rejected(&o, "--trained-weights without a moving average", "holds one set of weights");
 }
 
-/// The box-pose errors eval.json gives for each environment.
-fn seen_errors(dir: &Path) -> Vec<f64> {
+/// The box-pose errors eval.json gives for each environment, and which weights acted.
+fn seen_errors(dir: &Path) -> (Vec<f64>, String) {
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
-    doc["envs"].as_array().unwrap().iter().map(|e| e["box_seen_error"].as_f64().unwrap()).collect()
+    (doc["envs"].as_array().unwrap().iter().map(|e| e["box_seen_error"].as_f64().unwrap()).collect(), doc["weights"].as_str().unwrap().to_string())
 }
 
 #[test]
@@ -117,7 +118,8 @@ fn an_averaged_student_keeps_its_trained_weights_resumes_and_evaluates_either() 
         seen_errors(&dir)
     };
     let (average, trained) = (eval(&[]), eval(&["--trained-weights"]));
-    assert_ne!(average, trained, "two sets of weights see the box alike");
+    assert_eq!((average.1.as_str(), trained.1.as_str()), ("average", "trained"), "eval.json's weights");
+    assert_ne!(average.0, trained.0, "two sets of weights see the box alike");
     assert_eq!(average, eval(&[]), "evaluation is deterministic");
     let o = bin().args(["eval", "--stage", "rl", "--trained-weights", "--logs"]).arg(&logs).output().unwrap();
     rejected(&o, "--trained-weights for a teacher", "--stage bc");

@@ -102,6 +102,9 @@ struct Report {
     envs: Vec<EnvReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     videos: Option<VideoReport>,
+    /// The student only: "average" (the moving average of its weights) or "trained".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    weights: Option<&'static str>,
 }
 
 #[derive(Serialize)]
@@ -233,7 +236,8 @@ fn writable(dir: &Path) -> bool {
 /// what its cameras see.
 pub(super) enum Policy {
     Teacher(Mlp),
-    Student(Student, Cameras),
+    /// The student, its cameras, and which weights act: "average" or "trained" (eval.json's `weights`).
+    Student(Student, Cameras, &'static str),
 }
 
 impl Policy {
@@ -245,13 +249,14 @@ impl Policy {
                 let cams = Cameras::new(env, cfg)?;
                 let b = distill::read(&inp.checkpoint, &cfg.bc, cams.image_shape())?;
                 // the model block is what acts: the weights' moving average where the fourth block holds the trained ones
-                let weights = match (inp.trained_weights, b.trained) {
-                    (false, _) => b.model,
-                    (true, Some(trained)) => trained,
+                let (weights, which) = match (inp.trained_weights, b.trained) {
+                    (false, Some(_)) => (b.model, "average"),
+                    (false, None) => (b.model, "trained"),
+                    (true, Some(trained)) => (trained, "trained"),
                     (true, None) => anyhow::bail!("{}: --trained-weights, but this student holds one set of weights (trained without [bc] ema_decay)", inp.checkpoint.display()),
                 };
                 let student = checkpoint::load_record(&inp.checkpoint, Student::new(&cfg.bc, dev), weights)?;
-                Ok(Policy::Student(student, cams))
+                Ok(Policy::Student(student, cams, which))
             }
         }
     }
@@ -262,7 +267,7 @@ impl Policy {
     pub fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> (Tensor<2>, Option<Tensor<1>>) {
         match self {
             Policy::Teacher(actor) => (actor.forward(obs.to_device(dev)), None),
-            Policy::Student(student, cams) => {
+            Policy::Student(student, cams, _) => {
                 let v = cams.vision(env);
                 let out = student.forward(v.images.to_device(dev), v.hand.to_device(dev));
                 let [left, right] = out.pose.map(|p| p.narrow(1, 0, 3));
@@ -497,6 +502,10 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let gpu = env.sim.gpu;
     let (nn, on_cpu) = args.source.nn_device.pick(gpu);
     let policy = Policy::load(&inp, args.stage, &env, &nn).map_err(InputError::wrap)?;
+    let weights = match &policy {
+        Policy::Student(_, _, which) => Some(*which),
+        Policy::Teacher(_) => None,
+    };
     std::fs::create_dir_all(&inp.dir).with_context(|| format!("cannot create {}", inp.dir.display()))?;
     let script = Script::new(&cfg.eval);
     let policy_steps = cfg.task.max_len(cfg.sim.dt) as usize;
@@ -583,6 +592,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         wall_time_s: t0.elapsed().as_secs_f64(),
         envs,
         videos,
+        weights,
     };
     let json = inp.dir.join("eval.json");
     let tmp = json.with_extension("json.partial");
