@@ -192,7 +192,7 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
     let image = [6, 64, 64];
     let valid = tmp("checkpoint_3.ckpt");
     let bc = grasp_gpu::rl::bc::Bc::new(&cfg, &dev);
-    checkpoint::write(&valid, &distill::Header::new(&cfg, image, 3), bc.model.clone(), &bc.opt).unwrap();
+    checkpoint::write(&valid, &distill::Header::new(&cfg, image, 3), bc.model.clone(), &bc.opt, None).unwrap();
     let (path, bytes) = (tmp("checkpoint_4.ckpt"), std::fs::read(&valid).unwrap());
     fuzz("student checkpoint", &bytes, 300, |b| {
         std::fs::write(&path, b).unwrap();

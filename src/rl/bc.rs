@@ -225,10 +225,7 @@ impl Buffer {
     /// returns (samples, the iteration it was saved at).
     pub fn load(&mut self, path: &Path) -> Result<(usize, usize)> {
         let file = path.display();
-        let mut b = super::checkpoint::read_file(path, BUFFER_MAGIC, 5)?;
-        if b.len() != 5 {
-            bail!("{file} is corrupt ({} blocks where 5 belong)", b.len());
-        }
+        let mut b = super::checkpoint::read_file(path, BUFFER_MAGIC, 5..=5)?;
         let h: BufferHeader = serde_json::from_slice(&b[0]).with_context(|| format!("{file}: bad header"))?;
         let want = (self.capacity, self.image, format!("{:?}", self.dtype));
         if (h.capacity, h.image, h.dtype.clone()) != want || h.len > h.capacity || h.next >= h.capacity {

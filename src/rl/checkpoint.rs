@@ -43,22 +43,18 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
         actor_hidden: ppo.cfg.actor_hidden.clone(),
         critic_hidden: ppo.cfg.critic_hidden.clone(),
     };
-    write(path, &header, ppo.model.clone(), &ppo.opt)
+    write(path, &header, ppo.model.clone(), &ppo.opt, None)
 }
 
-/// Writes `header`, `model` and the optimizer `opt` atomically (temporary file, then rename).
-pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer) -> Result<()> {
-    write_with(path, header, model, opt, None)
-}
-
-/// `write`, with the weights training continues from where `model` is their moving average.
-pub fn write_with<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer, trained: Option<M>) -> Result<()> {
-    let record = |m: M| m.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"));
-    let mut blocks = vec![serde_json::to_vec(header)?, record(model)?, opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?.to_vec()];
-    if let Some(m) = trained {
-        blocks.push(record(m)?);
-    }
-    write_file(path, MAGIC, &blocks.iter().map(Vec::as_slice).collect::<Vec<_>>())
+/// Writes `header`, `model`, the optimizer `opt` and, where `model` is their moving average, the
+/// `trained` weights training continues from, atomically (temporary file, then rename).
+pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer, trained: Option<M>) -> Result<()> {
+    let record = |m: M| m.into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"));
+    let (header, model, trained) = (serde_json::to_vec(header)?, record(model)?, trained.map(record).transpose()?);
+    let optim = opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
+    let mut blocks: Vec<&[u8]> = vec![&header, &model, &optim];
+    blocks.extend(trained.as_deref());
+    write_file(path, MAGIC, &blocks)
 }
 
 /// A file of this layout: `magic`, length-prefixed `blocks`, their CRC-32C; written atomically.
@@ -75,9 +71,9 @@ pub(crate) fn write_file(path: &Path, magic: &[u8; 8], blocks: &[&[u8]]) -> Resu
     Ok(())
 }
 
-/// The blocks of a file `write_file` wrote with `magic`, at least `n` (checksum checked where there
-/// is one).
-pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Vec<u8>>> {
+/// The blocks of a file `write_file` wrote with `magic`, as many as `counts` allows (checksum
+/// checked where there is one).
+pub(crate) fn read_file(path: &Path, magic: &[u8; 8], counts: std::ops::RangeInclusive<usize>) -> Result<Vec<Vec<u8>>> {
     let file = path.display();
     let data = std::fs::read(path).with_context(|| format!("cannot read {file}"))?;
     if data.len() < 8 || &data[..8] != magic {
@@ -86,7 +82,7 @@ pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Ve
     let mut at = 8;
     let mut blocks = Vec::new();
     // a block's length takes 8 bytes, the checksum 4: more than 4 bytes left is another block
-    while blocks.len() < n || data.len() - at > 4 {
+    while data.len() - at > 4 {
         let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
         blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
         at += 8 + len;
@@ -97,7 +93,11 @@ pub(crate) fn read_file(path: &Path, magic: &[u8; 8], n: usize) -> Result<Vec<Ve
         crc if crc.len() == 4 => bail!("{file} is corrupt (its checksum does not match)"),
         _ => bail!("{file} is corrupt ({} unexpected bytes after its blocks)", data.len() - at),
     }
-    Ok(blocks)
+    match blocks.len() {
+        n if n < *counts.start() => bail!("{file} is truncated ({n} blocks where at least {} belong)", counts.start()),
+        n if n > *counts.end() => bail!("{file} holds {n} blocks where at most {} belong (written by a newer grasp-gpu?)", counts.end()),
+        _ => Ok(blocks),
+    }
 }
 
 /// A checkpoint's blocks: its header `H`, the networks' and the optimizer's bytes, and the trained
@@ -112,12 +112,9 @@ pub struct Blocks<H> {
 /// Reads a checkpoint's blocks (any header type; the caller checks the architecture).
 pub fn read_blocks<H: serde::de::DeserializeOwned>(path: &Path) -> Result<Blocks<H>> {
     let file = path.display();
-    let mut blocks = read_file(path, MAGIC, 3)?.into_iter();
+    let mut blocks = read_file(path, MAGIC, 3..=4)?.into_iter();
     let header: H = serde_json::from_slice(&blocks.next().unwrap()).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
     let (model, optim, trained) = (blocks.next().unwrap(), blocks.next().unwrap(), blocks.next());
-    if blocks.next().is_some() {
-        bail!("{file} holds more blocks than a checkpoint has (written by a newer grasp-gpu?)");
-    }
     Ok(Blocks { header, model, optim, trained })
 }
 

@@ -171,7 +171,7 @@ impl<E: VisionEnv> Distiller<E> {
         let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
         let header = Header::new(&self.bc.cfg, self.env.image_shape(), self.iteration);
         let trained = self.bc.ema.is_some().then(|| self.bc.model.clone());
-        checkpoint::write_with(&path, &header, self.bc.policy(), &self.bc.opt, trained)?;
+        checkpoint::write(&path, &header, self.bc.policy(), &self.bc.opt, trained)?;
         self.buffer.save(&self.buffer_file(), self.iteration)?;
         Ok(path)
     }
