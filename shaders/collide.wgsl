@@ -40,11 +40,11 @@ const MARGIN: f32 = 0.002;
 var<private> env_id: u32;
 var<private> n_found: u32;
 
-fn add_contact(p: vec3<f32>, dist: f32, n: vec3<f32>, mu: f32, a: i32, b: i32) {
+fn add_contact(p: vec3<f32>, dist: f32, n: vec3<f32>, mu: f32, a: i32, b: i32, key: u32) {
     if dist >= MARGIN || n_found >= MAX_CON {
         return;
     }
-    contacts[env_id * MAX_CON + n_found] = Contact(vec4<f32>(p, dist), vec4<f32>(n, mu), a, b, 0u, 0u);
+    contacts[env_id * MAX_CON + n_found] = Contact(vec4<f32>(p, dist), vec4<f32>(n, mu), a, b, key, 0u);
     n_found++;
 }
 
@@ -78,17 +78,17 @@ fn point_box(p: vec3<f32>, c: vec3<f32>, r: vec4<f32>, e: vec3<f32>) -> vec4<f32
 
 // Sphere (s, radius) against box (c, r, e): normal from the box to the sphere, signed gap, the
 // point on the box's surface.
-fn sphere_box(s: vec3<f32>, radius: f32, c: vec3<f32>, r: vec4<f32>, e: vec3<f32>, mu: f32, body: i32) {
+fn sphere_box(s: vec3<f32>, radius: f32, c: vec3<f32>, r: vec4<f32>, e: vec3<f32>, mu: f32, body: i32, key: u32) {
     let l = quat_rotate(quat_conj(r), s - c);
     let k = clamp(l, -e, e);
     let d = l - k;
     let len = length(d);
     if len > 0.0 {
-        add_contact(c + quat_rotate(r, k), len - radius, quat_rotate(r, d / len), mu, CON_BOX, body);
+        add_contact(c + quat_rotate(r, k), len - radius, quat_rotate(r, d / len), mu, CON_BOX, body, key);
         return;
     }
     let f = point_box(s, c, r, e); // the centre is inside: out through the nearest face
-    add_contact(s + f.xyz * (-f.w), f.w - radius, f.xyz, mu, CON_BOX, body);
+    add_contact(s + f.xyz * (-f.w), f.w - radius, f.xyz, mu, CON_BOX, body, key);
 }
 
 @compute @workgroup_size(64)
@@ -111,7 +111,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if bx.free != 0u {
         for (var k = 0u; k < 8u; k++) {
             let p = corner(bc, br, bx.half, k);
-            add_contact(p, p.z, up, mu_box, CON_GROUND, CON_BOX);
+            add_contact(p, p.z, up, mu_box, CON_GROUND, CON_BOX, k);
         }
     }
     let box_reach = length(bx.half) + MARGIN;
@@ -130,18 +130,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 for (var k = 0u; k < 8u; k++) {
                     let p = corner(gc, gr, e, k);
                     let f = point_box(p, bc, br, bx.half);
-                    add_contact(p, f.w, f.xyz, mu_box, CON_BOX, b);
+                    add_contact(p, f.w, f.xyz, mu_box, CON_BOX, b, contact_key(g, k));
                 }
                 for (var k = 0u; k < 8u; k++) {
                     let p = corner(bc, br, bx.half, k);
                     let f = point_box(p, gc, gr, e);
-                    add_contact(p, f.w, -f.xyz, mu_box, CON_BOX, b);
+                    add_contact(p, f.w, -f.xyz, mu_box, CON_BOX, b, contact_key(g, 8u + k));
                 }
             }
             if gc.z < length(e) + MARGIN {
                 for (var k = 0u; k < 8u; k++) {
                     let p = corner(gc, gr, e, k);
-                    add_contact(p, p.z, up, opt.friction, CON_GROUND, b);
+                    add_contact(p, p.z, up, opt.friction, CON_GROUND, b, contact_key(g, 16u + k));
                 }
             }
         } else {
@@ -150,16 +150,16 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let half = select(geom.size.y, 0.0, geom.kind == GEOM_SPHERE);
             let axis = quat_rotate(gr, vec3<f32>(0.0, 0.0, half));
             if near_box {
-                sphere_box(gc - axis, radius, bc, br, bx.half, mu_box, b);
+                sphere_box(gc - axis, radius, bc, br, bx.half, mu_box, b, contact_key(g, 0u));
                 if half > 0.0 {
-                    sphere_box(gc, radius, bc, br, bx.half, mu_box, b);
-                    sphere_box(gc + axis, radius, bc, br, bx.half, mu_box, b);
+                    sphere_box(gc, radius, bc, br, bx.half, mu_box, b, contact_key(g, 1u));
+                    sphere_box(gc + axis, radius, bc, br, bx.half, mu_box, b, contact_key(g, 2u));
                 }
             }
             let near_ground = gc.z < half + radius + MARGIN;
             for (var k = 0u; near_ground && k < select(2u, 1u, half == 0.0); k++) {
                 let s = gc + axis * select(-1.0, 1.0, k == 1u);
-                add_contact(s - up * radius, s.z - radius, up, opt.friction, CON_GROUND, b);
+                add_contact(s - up * radius, s.z - radius, up, opt.friction, CON_GROUND, b, contact_key(g, 16u + k));
             }
         }
     }

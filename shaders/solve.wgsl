@@ -12,7 +12,12 @@
 //   close the gap this substep but not cross it), >= RECOVERY depth / h when penetrating;
 // - contact friction: two tangent rows in a circular cone |lambda_t| <= mu lambda_n.
 // Limits and friction are hard, contact normals soft (IMPEDANCE); depth is recovered at a fixed
-// rate rather than by MuJoCo's spring-damper reference, and every solve starts cold. Then qpos += h qvel, and the free box moves semi-implicitly with its
+// rate rather than by MuJoCo's spring-damper reference. Warm start: each contact's impulses begin
+// where the last substep's solve left those of the contact with its key (collide.wgsl; a new contact
+// and the limits begin at 0). A held or resting contact changes little between substeps, so it
+// starts near its solution and the sweeps of successive substeps add up: 8 warm sweeps hold a
+// squeezed box as 16 cold ones did, at half the cost. Then qpos += h qvel, and the free box moves
+// semi-implicitly with its
 // angular momentum kept through the rotation (so a tumbling box gains no energy). A fixed box has
 // infinite mass: it never moves.
 //
@@ -32,6 +37,7 @@
 // | 11      | contacts    | (n_env, MAX_CON) | Contact (in)                                      |            |
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
 // | 13      | efc         | (nv + 3 MAX_CON, 2, nv + 6, n_env) | scratch: rows' J, M^-1 J^T     |            |
+// | 14      | impulse     | (n_env, MAX_CON) | Impulse: the last solve's, by contact (in, out)   | N s        |
 // Bindings 0 to 5 are declared by the includes (shared/tree.wgsl, shared/joint_space.wgsl).
 
 //!include shared/joint_space.wgsl
@@ -44,8 +50,10 @@
 @group(0) @binding(11) var<storage, read_write> contacts: array<Contact>;
 @group(0) @binding(12) var<storage, read_write> ncon: array<u32>;
 @group(0) @binding(13) var<storage, read_write> efc: array<f32>;
+@group(0) @binding(14) var<storage, read_write> impulse: array<Impulse>;
 
-const ITERS: u32 = 16u;
+// Sweeps at most: where the gripper works the box, 16 sweeps took 1.5x as long as building the rows.
+const ITERS: u32 = 8u;
 // A sweep that changes no velocity by more than this (m/s, rad/s) ends the solve early.
 const CONVERGED: f32 = 1e-5;
 // Contact normals are soft, as MuJoCo's constraints: each normal impulse is regularised by
@@ -187,6 +195,19 @@ fn leaves_range(i: u32, h: f32) -> bool {
     return rg.x <= rg.y && (qn < rg.x || qn > rg.y);
 }
 
+// The impulses (normal, tangents) the last solve left on the contact with this key; 0 for a new one.
+fn last_impulse(env: u32, c: u32, key: u32) -> vec3<f32> {
+    // Most contacts keep their slot; the others are searched (used slots come first).
+    var w = impulse[env * MAX_CON + c];
+    for (var s = 0u; w.key != key && s < MAX_CON; s++) {
+        w = impulse[env * MAX_CON + s];
+        if w.key == NO_KEY {
+            break;
+        }
+    }
+    return select(vec3<f32>(0.0), vec3<f32>(w.n, w.t1, w.t2), w.key == key);
+}
+
 // Builds the rows of this environment's limits and contacts and solves them: vel changes.
 fn constrain(env: u32, h: f32) {
     n_row = 0u;
@@ -208,7 +229,9 @@ fn constrain(env: u32, h: f32) {
 
     // Contacts: a normal and two tangent rows each.
     tree_fk();
-    for (var c = 0u; c < min(ncon[env], MAX_CON); c++) {
+    let first = n_row;
+    let n_con = min(ncon[env], MAX_CON);
+    for (var c = 0u; c < n_con; c++) {
         let con = contacts[env * MAX_CON + c];
         let p = con.pos.xyz;
         let n = con.normal.xyz;
@@ -229,6 +252,13 @@ fn constrain(env: u32, h: f32) {
         finish_row(ROW_BOUND, select(-RECOVERY * dist / h, -dist / h, dist >= 0.0), 0.0, true, lo, hi);
         finish_row(ROW_FRICTION, 0.0, con.normal.w, false, lo, hi);
         finish_row(ROW_FRICTION, 0.0, con.normal.w, false, lo, hi);
+    }
+    for (var c = 0u; c < n_con; c++) {
+        let w = last_impulse(env, c, contacts[env * MAX_CON + c].key);
+        for (var d = 0u; d < 3u; d++) {
+            row_lambda[first + 3u * c + d] = w[d];
+            row_apply(first + 3u * c + d, w[d]);
+        }
     }
 
     for (var it = 0u; it < ITERS; it++) {
@@ -265,6 +295,14 @@ fn constrain(env: u32, h: f32) {
             break;
         }
     }
+    for (var c = 0u; c < MAX_CON; c++) {
+        var w = Impulse(NO_KEY, 0.0, 0.0, 0.0);
+        if c < n_con {
+            let r = first + 3u * c;
+            w = Impulse(contacts[env * MAX_CON + c].key, row_lambda[r], row_lambda[r + 1u], row_lambda[r + 2u]);
+        }
+        impulse[env * MAX_CON + c] = w;
+    }
 }
 
 @compute @workgroup_size(64)
@@ -297,6 +335,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if busy {
         constrain(env, h);
+    } else if impulse[env * MAX_CON].key != NO_KEY {
+        for (var c = 0u; c < MAX_CON; c++) {
+            impulse[env * MAX_CON + c] = Impulse(NO_KEY, 0.0, 0.0, 0.0);
+        }
     }
 
     for (var i = 0u; i < nv; i++) {

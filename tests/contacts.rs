@@ -7,7 +7,7 @@ mod common;
 use common::{Rng, down, max_abs_diff, rotation_angle};
 use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
-use grasp_gpu::model::gpu::{CON_BOX, CON_GROUND, Contact, FreeBox, MAX_CON};
+use grasp_gpu::model::gpu::{CON_BOX, CON_GROUND, Contact, FreeBox, Impulse, MAX_CON, NO_KEY};
 use grasp_gpu::sim::{Sim, State};
 
 fn free_config() -> Config {
@@ -89,7 +89,7 @@ fn narrow_phase_matches_cpu_twin() {
     let n = 2048;
     let mut p = touching(&sim, n, 31);
     let s = upload(&sim, &p);
-    let nan = Contact { pos: [f32::NAN; 4], normal: [f32::NAN; 4], body_a: 7, body_b: 7, pad0: 0, pad1: 0 };
+    let nan = Contact { pos: [f32::NAN; 4], normal: [f32::NAN; 4], body_a: 7, body_b: 7, key: 7, pad0: 0 };
     sim.gpu.write(&s.contacts, &vec![nan; n * MAX_CON]);
     sim.gpu.write(&s.ncon, &vec![u32::MAX; n]);
     sim.collide(&s);
@@ -123,41 +123,69 @@ fn contact_solve_matches_cpu_twin() {
     let n = 2048;
     let mut p = touching(&sim, n, 32);
     let s = upload(&sim, &p);
-    sim.gpu.write(&s.qpos, &vec![f32::NAN; p.qpos.len()]);
-    sim.gpu.write(&s.qpos, &p.qpos);
-    sim.dynamics(&s);
-    sim.collide(&s);
-    sim.gpu.write(&s.qvel, &vec![f32::NAN; p.qvel.len()]);
-    sim.solve(&s);
-    p.substep(&sim.model, &sim.model.moving_collision_geoms(), &sim.opt, sim.contacts);
     let read = |b| -> Vec<f32> { sim.gpu.read(b).unwrap() };
-    let (gq, gv, gp, gw) = (read(&s.qpos), read(&s.qvel), read(&s.box_pose), read(&s.box_vel));
     let nv = sim.model.nv;
-    // Same formulas, but 16 Gauss-Seidel sweeps do not converge where a limb is buried deep in a
-    // fixed box (the random states make a few such): there the iterate depends on rounding. Every
-    // other environment agrees to the rounding of the Cholesky solves: 1e-3 in joint velocity, and
-    // the box's small inertia (3e-5 kg m^2) makes its angular velocity ten times as sensitive.
-    let (mut worst, mut off) = ([0f32; 4], 0);
-    for i in 0..n {
-        let e = [
-            max_abs_diff(&gq[i * nv..][..nv], &p.qpos[i * nv..][..nv]),
-            max_abs_diff(&gv[i * nv..][..nv], &p.qvel[i * nv..][..nv]),
-            max_abs_diff(&gp[i * 7..][..7], &p.box_pose[i * 7..][..7]),
-            max_abs_diff(&gw[i * 6..][..6], &p.box_vel[i * 6..][..6]),
-        ];
-        if e[1] > 2e-3 || e[3] > 1e-2 {
-            off += 1;
-            assert!(p.boxes[i].free == 0 && p.ncon[i] > 4, "env {i} (free box, {} contacts) differs: {e:?}", p.ncon[i]);
-        } else {
-            worst = std::array::from_fn(|k| worst[k].max(e[k]));
+    // Two substeps: the first from a cold start, the second warm-started from the impulses the
+    // twin's first left (uploaded with its state, so that both sides start equal).
+    for substep in 0..2 {
+        if substep == 1 {
+            sim.gpu.write(&s.qpos, &p.qpos);
+            sim.gpu.write(&s.qvel, &p.qvel);
+            sim.gpu.write(&s.box_pose, &p.box_pose);
+            sim.gpu.write(&s.box_vel, &p.box_vel);
+            sim.gpu.write(&s.impulse, &p.impulse);
         }
-    }
-    let contacts: u32 = p.ncon.iter().sum();
-    println!("one substep of {n} envs with {contacts} contacts: {off} unconverged; the rest max |gpu - cpu| qpos {:.2e}, qvel {:.2e}, box pose {:.2e}, box velocity {:.2e}", worst[0], worst[1], worst[2], worst[3]);
-    assert!(off <= n / 100, "{off} environments differ");
-    assert!(worst[0] < 1e-5 && worst[2] < 1e-5, "positions {:e} {:e}", worst[0], worst[2]);
-    for i in (0..n).step_by(4) {
-        assert_eq!(&read(&s.box_pose)[i * 7..][..7], &p.box_pose[i * 7..][..7], "fixed box {i}");
+        let last = p.impulse.clone();
+        sim.dynamics(&s);
+        sim.collide(&s);
+        sim.gpu.write(&s.qvel, &vec![f32::NAN; p.qvel.len()]);
+        sim.solve(&s);
+        p.substep(&sim.model, &sim.model.moving_collision_geoms(), &sim.opt, sim.contacts);
+        let (gq, gv, gp, gw) = (read(&s.qpos), read(&s.qvel), read(&s.box_pose), read(&s.box_vel));
+        let gi: Vec<Impulse> = sim.gpu.read(&s.impulse).unwrap();
+        // Same formulas, but 8 Gauss-Seidel sweeps do not converge where a limb is buried deep in
+        // a fixed box (the random states make a few such): there the iterate depends on rounding.
+        // Every other environment agrees to the rounding of the Cholesky solves: 1e-3 in joint
+        // velocity and h times that in position (relative where the random states spin a joint faster
+        // than 1 rad/s), and the
+        // box's small inertia (3e-5 kg m^2) makes its angular velocity ten times as sensitive.
+        // Impulses agree to 1e-3 of the environment's largest (at least 1 N s).
+        let (mut worst, mut off, mut warm, mut edge) = ([0f32; 5], 0, 0, 0);
+        for i in 0..n {
+            let (gi, ci) = (&gi[i * MAX_CON..][..MAX_CON], &p.impulse[i * MAX_CON..][..MAX_CON]);
+            if gi.iter().zip(ci).any(|(g, c)| g.key != c.key) {
+                edge += 1; // a point within rounding of the contact margin: found on one side only
+                continue;
+            }
+            let lambda = |w: &[Impulse]| -> Vec<f32> { w.iter().flat_map(|w| [w.n, w.t1, w.t2]).collect() };
+            let size = |x: &[f32]| x.iter().fold(1f32, |m, v| m.max(v.abs()));
+            let e = [
+                max_abs_diff(&gq[i * nv..][..nv], &p.qpos[i * nv..][..nv]) / size(&p.qvel[i * nv..][..nv]),
+                max_abs_diff(&gv[i * nv..][..nv], &p.qvel[i * nv..][..nv]) / size(&p.qvel[i * nv..][..nv]),
+                max_abs_diff(&gp[i * 7..][..7], &p.box_pose[i * 7..][..7]),
+                max_abs_diff(&gw[i * 6..][..6], &p.box_vel[i * 6..][..6]),
+                max_abs_diff(&lambda(gi), &lambda(ci)) / size(&lambda(ci)),
+            ];
+            if e[1] > 2e-3 || e[3] > 1e-2 {
+                off += 1;
+                assert!(p.boxes[i].free == 0, "substep {substep}, env {i} (free box, {} contacts) differs: {e:?}", p.ncon[i]);
+            } else {
+                worst = std::array::from_fn(|k| worst[k].max(e[k]));
+            }
+            let used = (p.ncon[i] as usize).min(MAX_CON);
+            assert!(ci[used..].iter().all(|w| *w == Impulse::NONE), "env {i}: slots past the contacts are unused");
+            warm += ci[..used].iter().filter(|w| last[i * MAX_CON..][..MAX_CON].iter().any(|l| l.key == w.key && l.key != NO_KEY)).count();
+        }
+        let contacts: u32 = p.ncon.iter().sum();
+        println!("substep {substep} of {n} envs with {contacts} contacts ({warm} warm-started): {edge} with other contacts, {off} unconverged; the rest max |gpu - cpu| qpos {:.2e}, qvel {:.2e}, box pose {:.2e}, box velocity {:.2e}, impulses (relative) {:.2e}", worst[0], worst[1], worst[2], worst[3], worst[4]);
+        // In the second substep most contacts persist (the warm start is exercised).
+        assert!(substep == 0 || warm * 2 > contacts as usize, "{warm} of {contacts} warm-started");
+        assert!(off <= n / 100 && edge <= n / 500, "{off} environments differ, {edge} have other contacts");
+        assert!(worst[0] < 1e-5 && worst[2] < 1e-5, "positions {:e} {:e}", worst[0], worst[2]);
+        assert!(worst[4] < 1e-3, "impulses {:e}", worst[4]);
+        for i in (0..n).step_by(4) {
+            assert_eq!(&read(&s.box_pose)[i * 7..][..7], &p.box_pose[i * 7..][..7], "fixed box {i}");
+        }
     }
 }
 

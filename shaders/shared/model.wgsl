@@ -111,6 +111,21 @@ struct Contact {
     normal: vec4<f32>, // xyz: unit normal from a to b; w: friction coefficient
     body_a: i32,       // CON_GROUND or CON_BOX
     body_b: i32,       // CON_BOX or an arm body index
+    key: u32,          // the feature (box corner, geom and its corner or sphere): the same point
+                       // keeps its key from one substep to the next (contact_key)
     pad0: u32,
-    pad1: u32,
+}
+
+// Contact.key: the box's corner k against the ground is k; geom g's feature f (< 24) is 8 + 24 g + f.
+fn contact_key(g: u32, f: u32) -> u32 {
+    return 8u + 24u * g + f;
+}
+
+// A contact's impulse from the last solve, by its key (solve.wgsl warm-starts the next from it).
+const NO_KEY: u32 = 0xffffffffu;
+struct Impulse {
+    key: u32, // Contact.key, NO_KEY: unused
+    n: f32,   // along the normal (N s)
+    t1: f32,  // along the two tangents
+    t2: f32,
 }

@@ -2,7 +2,7 @@
 
 use super::math::{V3, Q, add, length, quat_conj, quat_mul, quat_rotate, scale, sub};
 use super::tree::{Tree, xyz};
-use crate::model::gpu::{Body, CON_BOX, CON_GROUND, Contact, FreeBox, GEOM_BOX, GEOM_COLLIDE, GEOM_SPHERE, Geom, MAX_CON, Opt};
+use crate::model::gpu::{Body, CON_BOX, CON_GROUND, Contact, FreeBox, GEOM_BOX, GEOM_COLLIDE, GEOM_SPHERE, Geom, MAX_CON, Opt, contact_key};
 
 const MARGIN: f32 = 0.002;
 
@@ -23,11 +23,12 @@ struct Found<'a> {
 }
 
 impl Found<'_> {
-    fn add(&mut self, p: V3, dist: f32, n: V3, mu: f32, a: i32, b: i32) {
+    #[allow(clippy::too_many_arguments)]
+    fn add(&mut self, p: V3, dist: f32, n: V3, mu: f32, a: i32, b: i32, key: u32) {
         if dist >= MARGIN || self.n >= MAX_CON {
             return;
         }
-        self.out[self.n] = Contact { pos: [p[0], p[1], p[2], dist], normal: [n[0], n[1], n[2], mu], body_a: a, body_b: b, pad0: 0, pad1: 0 };
+        self.out[self.n] = Contact { pos: [p[0], p[1], p[2], dist], normal: [n[0], n[1], n[2], mu], body_a: a, body_b: b, key, pad0: 0 };
         self.n += 1;
     }
 }
@@ -56,17 +57,17 @@ fn point_box(p: V3, c: V3, r: Q, e: V3) -> (V3, f32) {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn sphere_box(f: &mut Found, s: V3, radius: f32, c: V3, r: Q, e: V3, mu: f32, body: i32) {
+fn sphere_box(f: &mut Found, s: V3, radius: f32, c: V3, r: Q, e: V3, mu: f32, body: i32, key: u32) {
     let l = quat_rotate(quat_conj(r), sub(s, c));
     let k = [0, 1, 2].map(|i| l[i].clamp(-e[i], e[i]));
     let d = sub(l, k);
     let len = length(d);
     if len > 0.0 {
-        f.add(add(c, quat_rotate(r, k)), len - radius, quat_rotate(r, scale(d, 1.0 / len)), mu, CON_BOX, body);
+        f.add(add(c, quat_rotate(r, k)), len - radius, quat_rotate(r, scale(d, 1.0 / len)), mu, CON_BOX, body, key);
         return;
     }
     let (n, dist) = point_box(s, c, r, e);
-    f.add(add(s, scale(n, -dist)), dist - radius, n, mu, CON_BOX, body);
+    f.add(add(s, scale(n, -dist)), dist - radius, n, mu, CON_BOX, body, key);
 }
 
 /// contacts (n_env, MAX_CON) and ncon (n_env) from qpos (n_env, nq) and the boxes.
@@ -84,11 +85,11 @@ pub fn collide(bodies: &[Body], geoms: &[Geom], opt: &Opt, nq: usize, qpos: &[f3
         if bx.free != 0 {
             for k in 0..8 {
                 let p = corner(bc, br, bx.half, k);
-                f.add(p, p[2], up, mu_box, CON_GROUND, CON_BOX);
+                f.add(p, p[2], up, mu_box, CON_GROUND, CON_BOX, k as u32);
             }
         }
         let box_reach = length(bx.half) + MARGIN;
-        for geom in geoms.iter().filter(|g| g.flags & GEOM_COLLIDE != 0) {
+        for (g, geom) in geoms.iter().enumerate().filter(|(_, g)| g.flags & GEOM_COLLIDE != 0) {
             let (gb, b) = (geom.body as usize, geom.body as i32);
             let gc = add(t.xp[gb], quat_rotate(t.xr[gb], xyz(geom.pos)));
             let gr = quat_mul(t.xr[gb], geom.quat);
@@ -99,18 +100,18 @@ pub fn collide(bodies: &[Body], geoms: &[Geom], opt: &Opt, nq: usize, qpos: &[f3
                     for k in 0..8 {
                         let p = corner(gc, gr, size, k);
                         let (n, d) = point_box(p, bc, br, bx.half);
-                        f.add(p, d, n, mu_box, CON_BOX, b);
+                        f.add(p, d, n, mu_box, CON_BOX, b, contact_key(g, k));
                     }
                     for k in 0..8 {
                         let p = corner(bc, br, bx.half, k);
                         let (n, d) = point_box(p, gc, gr, size);
-                        f.add(p, d, scale(n, -1.0), mu_box, CON_BOX, b);
+                        f.add(p, d, scale(n, -1.0), mu_box, CON_BOX, b, contact_key(g, 8 + k));
                     }
                 }
                 if gc[2] < length(size) + MARGIN {
                     for k in 0..8 {
                         let p = corner(gc, gr, size, k);
-                        f.add(p, p[2], up, opt.friction, CON_GROUND, b);
+                        f.add(p, p[2], up, opt.friction, CON_GROUND, b, contact_key(g, 16 + k));
                     }
                 }
             } else {
@@ -118,16 +119,16 @@ pub fn collide(bodies: &[Body], geoms: &[Geom], opt: &Opt, nq: usize, qpos: &[f3
                 let half = if geom.kind == GEOM_SPHERE { 0.0 } else { size[1] };
                 let axis = quat_rotate(gr, [0.0, 0.0, half]);
                 if near_box {
-                    sphere_box(&mut f, sub(gc, axis), radius, bc, br, bx.half, mu_box, b);
+                    sphere_box(&mut f, sub(gc, axis), radius, bc, br, bx.half, mu_box, b, contact_key(g, 0));
                     if half > 0.0 {
-                        sphere_box(&mut f, gc, radius, bc, br, bx.half, mu_box, b);
-                        sphere_box(&mut f, add(gc, axis), radius, bc, br, bx.half, mu_box, b);
+                        sphere_box(&mut f, gc, radius, bc, br, bx.half, mu_box, b, contact_key(g, 1));
+                        sphere_box(&mut f, add(gc, axis), radius, bc, br, bx.half, mu_box, b, contact_key(g, 2));
                     }
                 }
                 let near_ground = gc[2] < half + radius + MARGIN;
                 for k in (0..if half == 0.0 { 1 } else { 2 }).filter(|_| near_ground) {
                     let s = add(gc, scale(axis, if k == 1 { 1.0 } else { -1.0 }));
-                    f.add(sub(s, scale(up, radius)), s[2] - radius, up, opt.friction, CON_GROUND, b);
+                    f.add(sub(s, scale(up, radius)), s[2] - radius, up, opt.friction, CON_GROUND, b, contact_key(g, 16 + k));
                 }
             }
         }

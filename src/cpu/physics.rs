@@ -3,7 +3,7 @@
 
 use super::{collide, dynamics, solve};
 use crate::model::Model;
-use crate::model::gpu::{Contact, FreeBox, Geom, MAX_CON, Opt};
+use crate::model::gpu::{Contact, FreeBox, Geom, Impulse, MAX_CON, Opt};
 use bytemuck::Zeroable;
 
 /// Host copies of the buffers the physics stages read and write, laid out as on the GPU.
@@ -20,6 +20,7 @@ pub struct Physics {
     pub qld: Vec<f32>,
     pub contacts: Vec<Contact>,
     pub ncon: Vec<u32>,
+    pub impulse: Vec<Impulse>,
 }
 
 impl Physics {
@@ -39,6 +40,7 @@ impl Physics {
             qld: vec![0.0; n * nv * nv],
             contacts: vec![Contact::zeroed(); n * MAX_CON],
             ncon: vec![0; n],
+            impulse: vec![Impulse::NONE; n * MAX_CON],
         }
     }
 
@@ -63,6 +65,7 @@ impl Physics {
             &mut self.box_vel,
             &self.contacts,
             &self.ncon,
+            &mut self.impulse,
         );
     }
 }

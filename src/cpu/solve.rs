@@ -1,12 +1,14 @@
-//! Twin of shaders/solve.wgsl: joint limits and contacts solved together, then the step. Rows are
-//! dense here; the shader skips the slots where J is zero, which gives the same numbers.
+//! Twin of shaders/solve.wgsl: joint limits and contacts solved together, warm-started from the last
+//! solve's impulses, then the step. Rows are dense here; the shader skips the slots where J is zero,
+//! which gives the same numbers.
 
 use super::linalg::chol_solve;
 use super::math::{V3, Q, add, cross, dot, length, quat_conj, quat_mul, quat_normalize, quat_rotate, scale, sub};
 use super::tree::Tree;
-use crate::model::gpu::{Body, CON_BOX, Contact, Dof, FreeBox, MAX_CON, Opt};
+use crate::model::gpu::{Body, CON_BOX, Contact, Dof, FreeBox, Impulse, MAX_CON, NO_KEY, Opt};
 
-const ITERS: usize = 16;
+/// Gauss-Seidel sweeps at most, each warm-started contact from its last impulse.
+const ITERS: usize = 8;
 const CONVERGED: f32 = 1e-5;
 /// Contact normals are soft (R = A (1 - d) / d); friction and limits hard.
 const IMPEDANCE: f32 = 0.9;
@@ -86,6 +88,15 @@ impl Rows<'_> {
     }
 }
 
+/// The impulses the last solve left on the contact with `key` (slot c first, as the shader looks).
+fn last_impulse(last: &[Impulse], c: usize, key: u32) -> [f32; 3] {
+    let used = last.iter().take_while(|w| w.key != NO_KEY);
+    match std::iter::once(&last[c]).chain(used).find(|w| w.key == key) {
+        Some(w) => [w.n, w.t1, w.t2],
+        None => [0.0; 3],
+    }
+}
+
 fn row_dot(r: &Row, v: &[f32]) -> f32 {
     let mut s = 0.0;
     for k in 0..v.len() {
@@ -101,7 +112,8 @@ fn row_apply(r: &Row, v: &mut [f32], dl: f32) {
 }
 
 /// One substep of every environment: qpos, qvel (n_env, nv), box_pose (n_env, 7) and box_vel
-/// (n_env, 6) from qvel_smooth and qld of `dynamics` and the contacts of `collide`.
+/// (n_env, 6) from qvel_smooth and qld of `dynamics` and the contacts of `collide`; impulse
+/// (n_env, MAX_CON) in: the last solve's, out: this one's.
 #[allow(clippy::too_many_arguments)]
 pub fn solve(
     bodies: &[Body],
@@ -116,6 +128,7 @@ pub fn solve(
     box_vel: &mut [f32],
     contacts: &[Contact],
     ncon: &[u32],
+    impulse: &mut [Impulse],
 ) {
     let nv = dofs.len();
     let h = opt.timestep;
@@ -153,7 +166,9 @@ pub fn solve(
 
         t.q.copy_from_slice(q);
         t.fk(bodies);
-        for con in &contacts[env * MAX_CON..][..(ncon[env] as usize).min(MAX_CON)] {
+        let first = rows.rows.len();
+        let cons = &contacts[env * MAX_CON..][..(ncon[env] as usize).min(MAX_CON)];
+        for con in cons {
             let p: V3 = [con.pos[0], con.pos[1], con.pos[2]];
             let n: V3 = [con.normal[0], con.normal[1], con.normal[2]];
             let t1 = cross(n, if n[0].abs() > 0.5 { [0.0, 1.0, 0.0] } else { [1.0, 0.0, 0.0] });
@@ -179,6 +194,14 @@ pub fn solve(
         }
 
         let rs = &mut rows.rows;
+        let last = &mut impulse[env * MAX_CON..][..MAX_CON];
+        for (c, con) in cons.iter().enumerate() {
+            let w = last_impulse(last, c, con.key);
+            for d in 0..3 {
+                rs[first + 3 * c + d].lambda = w[d];
+                row_apply(&rs[first + 3 * c + d], &mut v, w[d]);
+            }
+        }
         for _ in 0..ITERS {
             let mut change = 0f32;
             let mut r = 0;
@@ -210,6 +233,15 @@ pub fn solve(
             if change < CONVERGED {
                 break;
             }
+        }
+        for (c, w) in last.iter_mut().enumerate() {
+            *w = match cons.get(c) {
+                Some(con) => {
+                    let l = |d: usize| rs[first + 3 * c + d].lambda;
+                    Impulse { key: con.key, n: l(0), t1: l(1), t2: l(2) }
+                }
+                None => Impulse::NONE,
+            };
         }
 
         for i in 0..nv {

@@ -117,8 +117,31 @@ pub struct Contact {
     pub normal: [f32; 4],
     pub body_a: i32,
     pub body_b: i32,
+    pub key: u32,
     pub pad0: u32,
-    pub pad1: u32,
+}
+
+/// Mirrors WGSL `contact_key`: the box's corner k against the ground is k, geom g's feature f is
+/// 8 + 24 g + f (a box geom: its corners against the box 0..8, the box's corners against it 8..16, its
+/// corners against the ground 16..24; a capsule: its spheres against the box 0..3, against the ground
+/// 16..18).
+pub fn contact_key(g: usize, f: usize) -> u32 {
+    (8 + 24 * g + f) as u32
+}
+
+/// Mirrors WGSL `NO_KEY`, `Impulse`: a contact's impulse from the last solve, by its key.
+pub const NO_KEY: u32 = u32::MAX;
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Impulse {
+    pub key: u32,
+    pub n: f32,
+    pub t1: f32,
+    pub t2: f32,
+}
+
+impl Impulse {
+    pub const NONE: Impulse = Impulse { key: NO_KEY, n: 0.0, t1: 0.0, t2: 0.0 };
 }
 
 /// Mirrors WGSL `FreeBox`.
@@ -151,7 +174,8 @@ mod tests {
         assert_wgsl_layout!(super::Body, "Body", [pos, quat, axis, com_mass, inertia, inertia_off, parent, jnt_type, qpos_adr, dof_adr]);
         assert_wgsl_layout!(super::Dof, "Dof", [range, armature, damping, kp, kv, force_limit, pad0]);
         assert_wgsl_layout!(super::Opt, "Opt", [gravity, timestep, friction, pad0, pad1, pad2]);
-        assert_wgsl_layout!(super::Contact, "Contact", [pos, normal, body_a, body_b, pad0, pad1]);
+        assert_wgsl_layout!(super::Contact, "Contact", [pos, normal, body_a, body_b, key, pad0]);
+        assert_wgsl_layout!(super::Impulse, "Impulse", [key, n, t1, t2]);
         assert_wgsl_layout!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
         assert_wgsl_layout!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
         assert_wgsl_layout!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);

@@ -23,6 +23,7 @@ impl Sim {
                 &s.contacts,
                 &s.ncon,
                 &s.efc,
+                &s.impulse,
             ],
         );
     }

@@ -15,6 +15,7 @@
 //! | contacts     | (n_env, MAX_CON)   | Contact: point, gap, normal, friction, bodies   | m          |
 //! | ncon         | (n_env) u32        | valid entries of contacts                      |            |
 //! | efc          | (nv + 3 MAX_CON, 2, nv + 6, n_env) | the solver's scratch: rows' J, M^-1 J^T |    |
+//! | impulse      | (n_env, MAX_CON)   | Impulse: each contact's at the last solve, by key | N s     |
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
 //! | ik_converged | (n_env)            | full IK: 1 within tolerance, else 0            |            |
@@ -24,7 +25,7 @@
 
 use crate::gpu::Gpu;
 use crate::model::Model;
-use crate::model::gpu::{Contact, Dims, FreeBox, MAX_CON};
+use crate::model::gpu::{Contact, Dims, FreeBox, Impulse, MAX_CON};
 use bytemuck::Zeroable;
 use anyhow::Result;
 use burn::tensor::Tensor;
@@ -45,6 +46,7 @@ pub struct State {
     pub contacts: Handle,
     pub ncon: Handle,
     pub(super) efc: Handle,
+    pub impulse: Handle,
     pub ik_goal: Handle,
     pub ik_solution: Handle,
     pub ik_converged: Handle,
@@ -99,6 +101,7 @@ impl State {
             contacts: gpu.upload(&vec![Contact::zeroed(); n_env * MAX_CON]),
             ncon: gpu.upload(&vec![0u32; n_env]),
             efc: zeros(n_env * efc_len(nv)),
+            impulse: gpu.upload(&vec![Impulse::NONE; n_env * MAX_CON]),
             ik_goal: zeros(n_env * 7),
             ik_solution: zeros(n_env * nq),
             ik_converged: zeros(n_env),
