@@ -52,7 +52,7 @@
 @group(0) @binding(13) var<storage, read_write> efc: array<f32>;
 @group(0) @binding(14) var<storage, read_write> impulse: array<Impulse>;
 
-// Sweeps at most: where the gripper works the box, 16 sweeps took 1.5x as long as building the rows.
+// Sweeps at most: where the gripper works the box, 16 cold sweeps took 1.7x as long as building the rows.
 const ITERS: u32 = 8u;
 // A sweep that changes no velocity by more than this (m/s, rad/s) ends the solve early.
 const CONVERGED: f32 = 1e-5;
