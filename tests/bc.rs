@@ -41,6 +41,46 @@ fn scalars(dir: &Path) -> Vec<(String, i64)> {
     out
 }
 
+/// Stage 2 starts (and resumes) with every environment at its own phase of an episode: a reset
+/// puts every arm at home and spreads only the counters, so the teacher first acts alone for one
+/// episode length, after which each environment has been reset once, by its time limit, and its
+/// counter counts the steps its arm has moved since.
+#[test]
+fn distillation_starts_with_the_environments_spread_over_their_episodes() {
+    use grasp_gpu::rl::{bc::Bc, distill::Distiller, env::VecEnv, nets::Mlp};
+    use grasp_gpu::task::gpu::{Episode, N_OBS};
+    let mut cfg = grasp_gpu::config::Config::default();
+    cfg.bc.buffer_steps = 2;
+    let n = 32;
+    let mut env = grasp_gpu::task::stereo::StereoGrasp::new(&cfg, n).unwrap();
+    let gpu = env.env.sim.gpu;
+    let home = cfg.control.default_qpos.clone();
+    let moved = |env: &grasp_gpu::task::stereo::StereoGrasp| -> Vec<f32> {
+        let q = gpu.read::<f32>(&env.env.state.qpos).unwrap();
+        q.chunks(home.len()).map(|q| q.iter().zip(&home).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max)).collect()
+    };
+    let episodes = |env: &grasp_gpu::task::stereo::StereoGrasp| gpu.read::<Episode>(&env.env.episode).unwrap();
+    env.reset(true).unwrap();
+    let before = episodes(&env);
+    assert!(moved(&env).iter().all(|&d| d == 0.0), "a reset puts every arm at home");
+    let steps = env.episode_steps();
+    let nn = burn::tensor::Device::flex();
+    let teacher = Mlp::new(N_OBS, &[16], 6, &nn);
+    let dir = tmp("bc", "spread");
+    let mut d = Distiller::new(env, Bc::new(&cfg.bc, &nn), teacher, dir, gpu.device.clone(), 1).unwrap();
+    let mut lines = Vec::new();
+    d.spread(&mut |l: &str| lines.push(l.to_string())).unwrap();
+    assert!(lines.iter().any(|l| l.contains(&format!("the teacher acted alone for {steps} steps"))), "{lines:?}");
+    let (after, moved) = (episodes(&d.env), moved(&d.env));
+    for i in 0..n {
+        assert_eq!(after[i].resets, before[i].resets + 2, "env {i}: the spread's reset, then one by its time limit");
+        assert!(after[i].len == 0 || moved[i] > 1e-3, "env {i}: {} steps into its episode, its arm has left home", after[i].len);
+    }
+    let mut lens: Vec<u32> = after.iter().map(|e| e.len).collect();
+    lens.sort();
+    assert!(lens[n - 1] - lens[0] > steps as u32 / 2, "the counters cover most of an episode: {lens:?}");
+}
+
 #[test]
 fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     let logs = tmp("bc", "logs");

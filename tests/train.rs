@@ -40,6 +40,9 @@ impl VecEnv for Fast {
     fn obs_groups(&self) -> Vec<(&'static str, usize)> {
         vec![("policy", 2)]
     }
+    fn episode_steps(&self) -> usize {
+        8
+    }
     fn reset(&mut self, _: bool) -> Result<Observations> {
         self.target = Tensor::random([self.n, 2], Distribution::Uniform(-1.0, 1.0), &self.dev);
         Ok(self.obs())
@@ -47,7 +50,7 @@ impl VecEnv for Fast {
     fn step(&mut self, actions: Tensor<2>) -> Result<Step> {
         let reward = (actions - self.target.clone()).square().sum_dim(1).squeeze_dim::<1>(1) * (-0.25) + 1.0;
         self.t += 1;
-        let end = self.t % 8 == 0;
+        let end = self.t % self.episode_steps() == 0;
         let flag = Tensor::<1>::ones([self.n], &self.dev) * if end { 1.0 } else { 0.0 };
         self.target = Tensor::random([self.n, 2], Distribution::Uniform(-1.0, 1.0), &self.dev);
         Ok(Step {

@@ -176,11 +176,29 @@ impl<E: VisionEnv> Distiller<E> {
         Ok(path)
     }
 
+    /// Resets every environment, then lets the teacher alone act for one episode length. A reset
+    /// puts every arm at home and spreads only the episode counters, so without this the
+    /// environments would move in step through their first episode: with a buffer as short as an
+    /// iteration (many environments, few steps each), every iteration would train on one phase of
+    /// the episode only, and a resumed run would start by unlearning the rest. Returns the
+    /// teacher's observations.
+    pub fn spread(&mut self, log: &mut impl Report) -> Result<Tensor<2>> {
+        let nn = self.bc.device.clone();
+        let t0 = Instant::now();
+        let mut obs = keep(self.env.reset(true)?.policy()?, &nn);
+        let steps = self.env.episode_steps();
+        for _ in 0..steps {
+            let act = self.teacher.forward(obs);
+            obs = keep(self.env.step(act.to_device(&self.env_device))?.obs.policy()?, &nn);
+        }
+        log.note(&format!("spread the environments over their episodes: the teacher acted alone for {steps} steps ({:.1} s)", t0.elapsed().as_secs_f64()));
+        Ok(obs)
+    }
+
     /// Trains until `until` iterations are done (or Ctrl-C); `log` receives one summary per iteration.
     pub fn learn(&mut self, until: usize, mut log: impl Report) -> Result<()> {
         let nn = self.bc.device.clone();
-        let obs = self.env.reset(true)?;
-        let mut obs = keep(obs.policy()?, &nn);
+        let mut obs = self.spread(&mut log)?;
         let start = self.iteration;
         let cfg = self.bc.cfg.clone();
         while self.iteration < until {

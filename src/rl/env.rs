@@ -45,6 +45,8 @@ pub trait VecEnv {
     /// Resets every environment; with `spread_episodes`, episode counters start at random lengths so
     /// that resets spread out over time.
     fn reset(&mut self, spread_episodes: bool) -> Result<Observations>;
+    /// Control steps after which an episode ends by the time limit.
+    fn episode_steps(&self) -> usize;
     /// Applies actions (n_env, num_actions) for one control step.
     fn step(&mut self, actions: Tensor<2>) -> Result<Step>;
 }

@@ -158,6 +158,10 @@ impl VecEnv for GraspEnv {
         Ok(self.observations())
     }
 
+    fn episode_steps(&self) -> usize {
+        self.opt.max_len as usize
+    }
+
     fn step(&mut self, actions: Tensor<2>) -> Result<Step> {
         let [n, a] = actions.dims();
         if (n, a) != (self.num_envs(), self.num_actions()) {

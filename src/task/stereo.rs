@@ -75,6 +75,10 @@ impl VecEnv for StereoGrasp {
         self.env.reset(spread_episodes)
     }
 
+    fn episode_steps(&self) -> usize {
+        self.env.episode_steps()
+    }
+
     fn step(&mut self, actions: Tensor<2>) -> Result<Step> {
         self.env.step(actions)
     }
