@@ -296,7 +296,7 @@ fn constrain(env: u32, h: f32) {
         }
     }
     for (var c = 0u; c < MAX_CON; c++) {
-        var w = Impulse(NO_KEY, 0.0, 0.0, 0.0);
+        var w = NO_IMPULSE;
         if c < n_con {
             let r = first + 3u * c;
             w = Impulse(contacts[env * MAX_CON + c].key, row_lambda[r], row_lambda[r + 1u], row_lambda[r + 2u]);
@@ -337,7 +337,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         constrain(env, h);
     } else if impulse[env * MAX_CON].key != NO_KEY {
         for (var c = 0u; c < MAX_CON; c++) {
-            impulse[env * MAX_CON + c] = Impulse(NO_KEY, 0.0, 0.0, 0.0);
+            impulse[env * MAX_CON + c] = NO_IMPULSE;
         }
     }
 

@@ -129,3 +129,4 @@ struct Impulse {
     t1: f32,  // along the two tangents
     t2: f32,
 }
+const NO_IMPULSE = Impulse(NO_KEY, 0.0, 0.0, 0.0);
