@@ -270,6 +270,9 @@ pub struct BcConfig {
     pub conv_channels: Vec<usize>,
     /// Adaptive average pooling to pool x pool cells per channel: the features of one view.
     pub pool: usize,
+    /// Each view's features also carry, per channel of the last convolution, its keypoint: the
+    /// expected image position under a softmax over the channel's map (not in the reference).
+    pub keypoints: bool,
     /// Width of the fusion layer over both views' features (ReLU, then dropout).
     pub fusion: usize,
     pub dropout: f64,
@@ -305,6 +308,7 @@ impl Default for BcConfig {
             num_envs: 10,
             conv_channels: vec![8, 16, 32],
             pool: 4,
+            keypoints: false,
             fusion: 512,
             dropout: 0.1,
             action_hidden: vec![128, 128, 64],

@@ -17,18 +17,21 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::activation::relu;
+use burn::tensor::activation::{relu, softmax};
 use anyhow::{Context, Result, bail};
 use burn::tensor::{DType, Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The CNN applied to each view: (n, 3, H, W) -> (n, channels * pool^2) features.
+/// The CNN applied to each view: (n, 3, H, W) -> (n, features) features: each channel of the last
+/// convolution average-pooled to pool x pool cells and, with [bc] keypoints, also its keypoint.
 #[derive(Module, Debug)]
 pub struct Encoder {
     convs: Vec<Conv2d>,
     norms: Vec<BatchNorm>,
     pool: AdaptiveAvgPool2d,
+    /// With keypoints: each channel's inverse softmax temperature (c), learned.
+    keypoint_gain: Option<Param<Tensor<1>>>,
 }
 
 impl Encoder {
@@ -40,7 +43,18 @@ impl Encoder {
             .map(|(i, c)| Conv2dConfig::new([c[0], c[1]], [3, 3]).with_stride(if i == 0 { [1, 1] } else { [2, 2] }).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(dev))
             .collect();
         let norms = cfg.conv_channels.iter().map(|&c| BatchNormConfig::new(c).init(dev)).collect();
-        Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init() }
+        let keypoint_gain = cfg.keypoints.then(|| Param::from_tensor(Tensor::ones([Self::channels(cfg)], dev)));
+        Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init(), keypoint_gain }
+    }
+
+    fn channels(cfg: &BcConfig) -> usize {
+        cfg.conv_channels.last().copied().unwrap_or(3)
+    }
+
+    /// Features of one view: channels * pool^2, plus 2 per channel with keypoints.
+    fn features(cfg: &BcConfig) -> usize {
+        let c = Self::channels(cfg);
+        c * cfg.pool * cfg.pool + if cfg.keypoints { 2 * c } else { 0 }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<2> {
@@ -51,8 +65,26 @@ impl Encoder {
             _ => c.forward(x),
         };
         let x = self.convs.iter().zip(&self.norms).fold(x, |x, (c, norm)| norm_relu(norm, conv(c, x)));
-        self.pool.forward(x).flatten(1, 3) // (n, channels * pool^2)
+        let pooled = self.pool.forward(x.clone()).flatten(1, 3); // (n, channels * pool^2)
+        match &self.keypoint_gain {
+            Some(gain) => Tensor::cat(vec![pooled, keypoints(x, gain.val())], 1),
+            None => pooled,
+        }
     }
+}
+
+/// A spatial softmax (Levine et al., 2016): for each channel of x (n, c, h, w), the expected
+/// (column, row) position, in [-1, 1], under a softmax of gain * x over the map: (n, 2c), all columns
+/// first. Average pooling keeps how much of a feature each cell holds, not where in the cell it is;
+/// this keeps the position to a fraction of a cell (the box's depth is a pixel or two in the views).
+fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
+    let [n, c, h, w] = x.dims();
+    let p = softmax(x.reshape([n, c, h * w]) * gain.reshape([1, c, 1]), 2);
+    let grid = |f: &dyn Fn(usize) -> f32| Tensor::<3>::from_data(TensorData::new((0..h * w).map(f).collect::<Vec<_>>(), [1, 1, h * w]), &p.device());
+    let at = |i: usize, m: usize| if m > 1 { 2.0 * i as f32 / (m - 1) as f32 - 1.0 } else { 0.0 };
+    let (u, v) = (grid(&|k| at(k % w, w)), grid(&|k| at(k / w, h)));
+    let expect = |g: Tensor<3>| (p.clone() * g).sum_dim(2).reshape([n, c]);
+    Tensor::cat(vec![expect(u), expect(v)], 1)
 }
 
 #[derive(Module, Debug)]
@@ -74,7 +106,7 @@ pub struct StudentOut {
 
 impl Student {
     pub fn new(cfg: &BcConfig, dev: &Device) -> Self {
-        let features = cfg.conv_channels.last().copied().unwrap_or(3) * cfg.pool * cfg.pool;
+        let features = Encoder::features(cfg);
         Self {
             encoder: Encoder::new(cfg, dev),
             fusion: LinearConfig::new(2 * features, cfg.fusion).init(dev),
@@ -512,6 +544,25 @@ mod tests {
         assert_eq!(s.fusion.weight.dims(), [1024, 512]);
         assert_eq!(s.pose.hidden(), vec![64, 64]);
         assert_eq!(s.action.hidden(), vec![128, 128, 64]);
+    }
+
+    #[test]
+    fn keypoints_are_where_each_channel_peaks_and_widen_every_views_features() {
+        let dev = Device::flex();
+        // channel 0 peaks at row 1, column 3 of a 4 x 5 map; channel 1 is flat
+        let mut x = vec![0.0f32; 2 * 20];
+        x[5 + 3] = 30.0;
+        let k = vals(keypoints(Tensor::from_data(TensorData::new(x, [1, 2, 4, 5]), &dev), Tensor::ones([2], &dev)));
+        // columns then rows, in [-1, 1]: column 3 of 5 is 0.5, row 1 of 4 is -1/3; the flat map's mean is the centre
+        for (got, want) in k.iter().zip([0.5, 0.0, -1.0 / 3.0, 0.0]) {
+            assert!((got - want).abs() < 1e-5, "{k:?}");
+        }
+        let cfg = BcConfig { keypoints: true, ..BcConfig::default() };
+        let s = Student::new(&cfg, &dev);
+        // 512 pooled features and 2 x 32 keypoint coordinates per view (the pose head reads one view's)
+        assert_eq!(s.fusion.weight.dims(), [2 * 576, 512]);
+        let out = s.forward(Tensor::random([2, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([2, 7], &dev));
+        assert_eq!(out.action.dims(), [2, 6]);
     }
 
     #[test]
