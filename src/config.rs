@@ -679,6 +679,18 @@ mod tests {
     }
 
     #[test]
+    fn student_keypoints_changes_only_what_it_says() {
+        let cfg = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_keypoints.toml"))).unwrap();
+        let b = &cfg.bc;
+        assert_eq!((b.num_envs, b.steps_per_env, b.buffer_steps, b.ema_decay, b.keypoints, b.save_interval), (1000, 10, 10, 0.995, true, 5));
+        let d = Config::default();
+        assert_eq!(b.num_envs * b.buffer_steps, d.bc.num_envs * d.bc.buffer_steps, "same buffer size");
+        let mut back = cfg.clone();
+        back.bc = BcConfig { num_envs: d.bc.num_envs, steps_per_env: d.bc.steps_per_env, buffer_steps: d.bc.buffer_steps, ema_decay: 0.0, keypoints: false, save_interval: d.bc.save_interval, ..cfg.bc.clone() };
+        assert_eq!(back, d);
+    }
+
+    #[test]
     fn unknown_key_is_an_error() {
         let err = Config::from_toml("[robot]\ndampng = 1.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("dampng"), "{err:#}");
