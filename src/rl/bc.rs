@@ -76,7 +76,7 @@ impl Encoder {
 /// A spatial softmax (Levine et al., 2016): for each channel of x (n, c, h, w), the expected
 /// (column, row) position, in [-1, 1], under a softmax of gain * x over the map: (n, 2c), all columns
 /// first. Average pooling keeps how much of a feature each cell holds, not where in the cell it is;
-/// this keeps the position to a fraction of a cell (the box's depth is a pixel or two in the views).
+/// this keeps the position to a fraction of a cell (10 cm of the box's depth is about 2 pixels of a view).
 fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
     let [n, c, h, w] = x.dims();
     let p = softmax(x.reshape([n, c, h * w]) * gain.reshape([1, c, 1]), 2);
@@ -563,6 +563,13 @@ mod tests {
         assert_eq!(s.fusion.weight.dims(), [2 * 576, 512]);
         let out = s.forward(Tensor::random([2, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([2, 7], &dev));
         assert_eq!(out.action.dims(), [2, 6]);
+        // the gains learn: one update moves them off 1
+        let small = BcConfig { keypoints: true, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ..BcConfig::default() };
+        let mut bc = Bc::new(&small, &dev);
+        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+        bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
+        let gain = vals(bc.model.valid().encoder.keypoint_gain.expect("keypoints").val());
+        assert!(gain.iter().all(|g| (g - 1.0).abs() > 1e-6), "{gain:?}");
     }
 
     #[test]
