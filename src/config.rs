@@ -273,9 +273,6 @@ pub struct BcConfig {
     /// Each view's features also carry, per channel of the last convolution, its keypoint: the
     /// expected image position under a softmax over the channel's map (not in the reference).
     pub keypoints: bool,
-    /// The first convolution also reads each pixel's (column, row) in [-1, 1]: two constant channels
-    /// (CoordConv, not in the reference), so that a filter can weigh a feature by where it is.
-    pub coords: bool,
     /// Width of the fusion layer over both views' features (ReLU, then dropout).
     pub fusion: usize,
     pub dropout: f64,
@@ -312,7 +309,6 @@ impl Default for BcConfig {
             conv_channels: vec![8, 16, 32],
             pool: 4,
             keypoints: false,
-            coords: false,
             fusion: 512,
             dropout: 0.1,
             action_hidden: vec![128, 128, 64],

@@ -24,11 +24,9 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The CNN applied to each view: (n, 3, H, W) -> (n, features) features: each channel of the last
-/// convolution average-pooled to pool x pool cells and, with [bc] keypoints, also its keypoint. With
-/// [bc] coords the first convolution reads 5 channels: the view's RGB, then its pixels' column and row.
+/// convolution average-pooled to pool x pool cells and, with [bc] keypoints, also its keypoint.
 #[derive(Module, Debug)]
 pub struct Encoder {
-    coords: bool,
     convs: Vec<Conv2d>,
     norms: Vec<BatchNorm>,
     pool: AdaptiveAvgPool2d,
@@ -38,7 +36,7 @@ pub struct Encoder {
 
 impl Encoder {
     fn new(cfg: &BcConfig, dev: &Device) -> Self {
-        let chans: Vec<usize> = std::iter::once(if cfg.coords { 5 } else { 3 }).chain(cfg.conv_channels.iter().copied()).collect();
+        let chans: Vec<usize> = std::iter::once(3).chain(cfg.conv_channels.iter().copied()).collect();
         let convs = chans
             .windows(2)
             .enumerate()
@@ -46,7 +44,7 @@ impl Encoder {
             .collect();
         let norms = cfg.conv_channels.iter().map(|&c| BatchNormConfig::new(c).init(dev)).collect();
         let keypoint_gain = cfg.keypoints.then(|| Param::from_tensor(Tensor::ones([Self::channels(cfg)], dev)));
-        Self { coords: cfg.coords, convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init(), keypoint_gain }
+        Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init(), keypoint_gain }
     }
 
     fn channels(cfg: &BcConfig) -> usize {
@@ -66,7 +64,6 @@ impl Encoder {
             (Some(b), true) => super::conv::conv3x3(x, c.weight.val(), b.val(), c.stride[0]),
             _ => c.forward(x),
         };
-        let x = if self.coords { with_coords(x) } else { x };
         let x = self.convs.iter().zip(&self.norms).fold(x, |x, (c, norm)| norm_relu(norm, conv(c, x)));
         let pooled = self.pool.forward(x.clone()).flatten(1, 3); // (n, channels * pool^2)
         match &self.keypoint_gain {
@@ -74,22 +71,6 @@ impl Encoder {
             None => pooled,
         }
     }
-}
-
-/// Position k's coordinate along an axis of m positions, in [-1, 1] from the first to the last.
-fn ramp(k: usize, m: usize) -> f32 {
-    if m > 1 { 2.0 * k as f32 / (m - 1) as f32 - 1.0 } else { 0.0 }
-}
-
-/// x (n, c, h, w) with two channels appended: each pixel's column, then its row, in [-1, 1]
-/// (CoordConv, Liu et al., 2018). A 3x3 filter then sees where it is, so a channel such as
-/// relu(red + column - 1) carries the box's position itself into the pooled cells, to a fraction of a
-/// pixel, where plain filters only say how much of the box each cell holds.
-fn with_coords(x: Tensor<4>) -> Tensor<4> {
-    let [n, _, h, w] = x.dims();
-    let grid: Vec<f32> = (0..h * w).map(|k| ramp(k % w, w)).chain((0..h * w).map(|k| ramp(k / w, h))).collect();
-    let grid = Tensor::<4>::from_data(TensorData::new(grid, [1, 2, h, w]), &x.device()).expand([n, 2, h, w]);
-    Tensor::cat(vec![x, grid], 1)
 }
 
 /// A spatial softmax (Levine et al., 2016): for each channel of x (n, c, h, w), the expected
@@ -100,7 +81,8 @@ fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
     let [n, c, h, w] = x.dims();
     let p = softmax(x.reshape([n, c, h * w]) * gain.reshape([1, c, 1]), 2);
     let grid = |f: &dyn Fn(usize) -> f32| Tensor::<3>::from_data(TensorData::new((0..h * w).map(f).collect::<Vec<_>>(), [1, 1, h * w]), &p.device());
-    let (u, v) = (grid(&|k| ramp(k % w, w)), grid(&|k| ramp(k / w, h)));
+    let at = |i: usize, m: usize| if m > 1 { 2.0 * i as f32 / (m - 1) as f32 - 1.0 } else { 0.0 };
+    let (u, v) = (grid(&|k| at(k % w, w)), grid(&|k| at(k / w, h)));
     let expect = |g: Tensor<3>| (p.clone() * g).sum_dim(2).reshape([n, c]);
     Tensor::cat(vec![expect(u), expect(v)], 1)
 }
@@ -588,28 +570,6 @@ mod tests {
         bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
         let gain = vals(bc.model.valid().encoder.keypoint_gain.expect("keypoints").val());
         assert!(gain.iter().all(|g| (g - 1.0).abs() > 1e-6), "{gain:?}");
-    }
-
-    #[test]
-    fn coords_append_each_pixels_column_and_row_for_the_first_convolution() {
-        let dev = Device::flex();
-        let x: Vec<f32> = (0..2 * 3 * 2 * 3).map(|k| k as f32).collect();
-        let got = with_coords(Tensor::from_data(TensorData::new(x.clone(), [2, 3, 2, 3]), &dev));
-        assert_eq!(got.dims(), [2, 5, 2, 3]);
-        let got = vals(got);
-        // per image: its 3 channels unchanged, then the columns (-1, 0, 1) and the rows (-1, 1) of a 2 x 3 view
-        let plane = [-1.0, 0.0, 1.0, -1.0, 0.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0, 1.0];
-        for i in 0..2 {
-            assert_eq!(got[i * 30..i * 30 + 18], x[i * 18..(i + 1) * 18]);
-            assert_eq!(got[i * 30 + 18..(i + 1) * 30], plane);
-        }
-        let cfg = BcConfig { coords: true, ..BcConfig::default() };
-        let s = Student::new(&cfg, &dev);
-        assert_eq!(s.encoder.convs[0].weight.dims(), [8, 5, 3, 3]);
-        // the rest of the network is the plain student's
-        assert_eq!(s.fusion.weight.dims(), [2 * 512, 512]);
-        let out = s.forward(Tensor::random([2, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([2, 7], &dev));
-        assert_eq!(out.action.dims(), [2, 6]);
     }
 
     #[test]
