@@ -7,8 +7,9 @@ y in [-0.25, 0.25]) seen by the two cameras (at (1.25, +-0.3, 0.3), looking at t
 over 64 rows). Per view its silhouette is sampled at pixel centres (1 sample per pixel: what the
 renderer does) or at s x s points per pixel (coverage, as a camera's pixel integrates), and reduced
 to three numbers: the centroid's column and row and the area. A quadratic fit of x and y on those six
-numbers (3000 boxes), tested on the rest, gives the error of that simple estimator: an upper bound
-on how much of the student's reaching error the images' resolution forces. Needs numpy only.
+numbers (on three quarters of the boxes), tested on the rest, gives the error of that simple
+estimator: an upper bound on how much of the student's reaching error the images' resolution
+forces. Needs numpy only.
 """
 import argparse
 import itertools
