@@ -96,7 +96,7 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     assert_eq!(ckpts(&dir), vec![2, 3], "every 2 iterations and at the end");
     assert!(dir.join("config.toml").is_file());
     let tags = scalars(&dir);
-    for tag in ["Loss/action", "Loss/pose", "Loss/action_new", "Loss/total", "Loss/learning_rate", "Buffer/size", "Perf/collection_time", "Perf/update_time", "Perf/total_fps", "Perf/resident_mib", "Train/student_action_fraction"] {
+    for tag in ["Loss/action", "Loss/pose", "Loss/action_new", "Loss/total", "Loss/learning_rate", "Buffer/size", "Perf/collection_time", "Perf/update_time", "Perf/total_fps", "Perf/resident_mib", "Train/student_action_fraction", "Train/near_box_fraction"] {
         let steps: Vec<i64> = tags.iter().filter(|(t, _)| t == tag).map(|(_, s)| *s).collect();
         assert_eq!(steps, vec![1, 2, 3], "{tag}: the first iteration, every log_interval (2), the last");
     }

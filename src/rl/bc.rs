@@ -352,6 +352,16 @@ pub fn dagger(student: Tensor<2>, teacher: Tensor<2>, threshold: f32) -> (Tensor
     (teacher.mask_where(near.expand(student.dims()), student), used, sq.squeeze_dim::<1>(1))
 }
 
+/// How close the hand's origin must be to the box's centre (m) for a step to count as the last reach:
+/// at a grasp they are about 0.1 m apart (the hand's origin to its fingertips, 0.1034 m).
+pub const NEAR_BOX: f32 = 0.2;
+
+/// (n): 1 where the hand (n, 7) is within `NEAR_BOX` of the box (n, 7), else 0 (positions first).
+pub fn hand_near_box(hand: Tensor<2>, box_pose: Tensor<2>) -> Tensor<1> {
+    let d = (hand.narrow(1, 0, 3) - box_pose.narrow(1, 0, 3)).square().sum_dim(1);
+    d.lower_elem(NEAR_BOX * NEAR_BOX).float().squeeze_dim::<1>(1)
+}
+
 /// Losses of one update (means over the batch), and with `Bc::profile` the seconds its forward
 /// pass and losses took (the rest is the backward pass, the clip and Adam).
 #[derive(Debug, Clone, Copy)]
@@ -592,6 +602,18 @@ mod tests {
         assert_eq!(vals(used), vec![1.0, 0.0]);
         assert!(vals(sq).iter().zip([0.25, 2.25]).all(|(a, b)| (a - b).abs() < 1e-6));
         assert_eq!(vals(act), vec![0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn near_box_counts_the_hands_within_near_box_of_the_box() {
+        // the box at (0.5, 0, 0.03); hands 0.15 m above it, 0.25 m to its side, and 0.19 m off in 3d
+        let box_pose = t2(&[0.5, 0.0, 0.03, 1.0, 0.0, 0.0, 0.0].repeat(3), [3, 7]);
+        let hand = t2(
+            &[0.5, 0.0, 0.18, 0.0, 1.0, 0.0, 0.0, 0.75, 0.0, 0.03, 0.0, 1.0, 0.0, 0.0, 0.61, 0.11, 0.13, 0.0, 1.0, 0.0, 0.0],
+            [3, 7],
+        );
+        // the third: (0.11, 0.11, 0.10) is 0.185 m
+        assert_eq!(vals(hand_near_box(hand, box_pose)), vec![1.0, 0.0, 1.0]);
     }
 
     /// A step of `n` environments whose every number is `v`.

@@ -7,7 +7,7 @@
 //! student, its optimizer and its buffer (a buffer.bin made for another buffer size is left, and the
 //! buffer refills).
 
-use super::bc::{Batch, Bc, Buffer, Ema, dagger};
+use super::bc::{Batch, Bc, Buffer, Ema, dagger, hand_near_box};
 use super::checkpoint::{self, Blocks, STUDENT};
 use super::env::VisionEnv;
 use super::nets::Mlp;
@@ -79,6 +79,9 @@ struct Window {
     /// The student's action error against the teacher's on the steps just collected, before they
     /// enter the buffer (summed squared error over the action's dimensions).
     new_error: f32,
+    /// The same over the steps with the hand near the box (`NEAR_BOX`), and how many those were.
+    near_error: f32,
+    near_steps: f32,
     episodes: f32,
     episode_return: f32,
     episode_length: f32,
@@ -210,13 +213,17 @@ impl<E: VisionEnv> Distiller<E> {
             let student = self.bc.policy();
             let zero = || Tensor::<1>::zeros([1], &nn);
             let (mut used, mut new_error, mut episodes, mut ret, mut len) = (zero(), zero(), zero(), zero(), zero());
+            let (mut near_error, mut near_steps) = (zero(), zero());
             for _ in 0..cfg.steps_per_env {
                 let v = self.env.vision()?;
                 let (images, hand, box_pose) = (keep(v.images, &nn), keep(v.hand, &nn), keep(v.box_pose, &nn));
                 let teacher = self.teacher.forward(obs.clone());
                 let student_act = student.forward(images.clone(), hand.clone()).action;
                 let (act, student_ran, sq) = dagger(student_act, teacher.clone(), cfg.dagger_threshold);
-                new_error = new_error + sq.sum();
+                let near = hand_near_box(hand.clone(), box_pose.clone());
+                new_error = new_error + sq.clone().sum();
+                near_error = near_error + (sq * near.clone()).sum();
+                near_steps = near_steps + near.sum();
                 self.buffer.push(Batch { images, hand, box_pose, teacher });
                 let step = self.env.step(act.to_device(&self.env_device))?;
                 used = used + student_ran.sum();
@@ -233,6 +240,8 @@ impl<E: VisionEnv> Distiller<E> {
             w.steps += steps as f32;
             w.student_steps += student_steps;
             w.new_error += read(new_error);
+            w.near_error += read(near_error);
+            w.near_steps += read(near_steps);
             w.episodes += read(episodes);
             w.episode_return += read(ret);
             w.episode_length += read(len);
@@ -270,7 +279,17 @@ impl<E: VisionEnv> Distiller<E> {
                 t.scalar("Loss/pose", it, pose_loss)?;
                 // Loss/action's measure on states the student has not trained on yet: with a small
                 // buffer (few box placements) it shows memorising where Loss/action cannot.
-                t.scalar("Loss/action_new", it, w.new_error / (w.steps * self.env.num_actions() as f32))?;
+                let per_step = |error: f32, steps: f32| error / (steps * self.env.num_actions() as f32);
+                t.scalar("Loss/action_new", it, per_step(w.new_error, w.steps))?;
+                // Split by where the hand is: the last reach (near) decides the grasp, the approach
+                // from home carries most of the teacher's action norm.
+                if w.near_steps > 0.0 {
+                    t.scalar("Loss/action_new_near", it, per_step(w.near_error, w.near_steps))?;
+                }
+                if w.near_steps < w.steps {
+                    t.scalar("Loss/action_new_far", it, per_step(w.new_error - w.near_error, w.steps - w.near_steps))?;
+                }
+                t.scalar("Train/near_box_fraction", it, w.near_steps / w.steps)?;
                 t.scalar("Loss/total", it, action_loss + pose_loss)?;
                 t.scalar("Loss/learning_rate", it, cfg.learning_rate as f32)?;
                 t.scalar("Buffer/size", it, filled as f32)?;
