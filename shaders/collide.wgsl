@@ -1,6 +1,9 @@
 // Narrow phase, one thread per environment: the contact points of the box with the ground (when it is
 // free) and of the robot's collision geoms with the box and with the ground, at the input qpos.
-// CPU twin: src/cpu/collide.rs. Dispatcher: src/sim/collide.rs. Solved by solve.wgsl.
+// CPU twin: src/cpu/collide.rs. Dispatcher: src/sim/collide.rs, which writes this stage's `fn main`
+// for the model's tree (src/sim/tree.rs says why): the kinematics, begin(), then box_geom() or
+// round_geom() for each geom in the buffer, with the geom's body a literal, and ncon. Solved by
+// solve.wgsl.
 //
 // Pairs, by primitive (every point closer than MARGIN counts: a speculative contact the solver may
 // close this substep but not cross):
@@ -25,7 +28,11 @@
 // | 7       | contacts | (n_env, MAX_CON)    | Contact (out; the first ncon are valid)      |         |
 // | 8       | ncon     | (n_env) u32         | contacts found (out)                         |         |
 
-//!include shared/tree.wgsl
+//!include shared/quat.wgsl
+//!include shared/model.wgsl
+
+@group(0) @binding(0) var<storage, read_write> dims: Dims;
+@group(0) @binding(1) var<storage, read_write> bodies: array<Body>;
 
 @group(0) @binding(2) var<storage, read_write> geoms: array<Geom>;
 @group(0) @binding(3) var<storage, read_write> opt: Opt;
@@ -39,6 +46,13 @@ const MARGIN: f32 = 0.002;
 
 var<private> env_id: u32;
 var<private> n_found: u32;
+// This environment's box (begin()): centre, orientation, friction against the arm, reach.
+var<private> bx: FreeBox;
+var<private> bc: vec3<f32>;
+var<private> br: vec4<f32>;
+var<private> mu_box: f32;
+var<private> box_reach: f32;
+const UP = vec3<f32>(0.0, 0.0, 1.0);
 
 fn add_contact(p: vec3<f32>, dist: f32, n: vec3<f32>, mu: f32, a: i32, b: i32, key: u32) {
     if dist >= MARGIN || n_found >= MAX_CON {
@@ -91,77 +105,72 @@ fn sphere_box(s: vec3<f32>, radius: f32, c: vec3<f32>, r: vec4<f32>, e: vec3<f32
     add_contact(s + f.xyz * (-f.w), f.w - radius, f.xyz, mu, CON_BOX, body, key);
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let env = gid.x;
-    if env >= dims.n_env {
-        return;
-    }
+// This environment's box, and its corners against the ground where it is free.
+fn begin(env: u32) {
     env_id = env;
     n_found = 0u;
-    for (var i = 0u; i < n_dof(); i++) {
-        q[i] = qpos[env * dims.nq + i];
-    }
-    tree_fk();
-    let bx = boxes[env];
-    let bc = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
-    let br = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
-    let mu_box = max(bx.friction, opt.friction);
-    let up = vec3<f32>(0.0, 0.0, 1.0);
+    bx = boxes[env];
+    bc = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
+    br = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
+    mu_box = max(bx.friction, opt.friction);
     if bx.free != 0u {
         for (var k = 0u; k < 8u; k++) {
             let p = corner(bc, br, bx.half, k);
-            add_contact(p, p.z, up, mu_box, CON_GROUND, CON_BOX, k);
+            add_contact(p, p.z, UP, mu_box, CON_GROUND, CON_BOX, k);
         }
     }
-    let box_reach = length(bx.half) + MARGIN;
-    for (var g = 0u; g < arrayLength(&geoms); g++) {
-        let geom = geoms[g];
-        if (geom.flags & GEOM_COLLIDE) == 0u {
-            continue;
+    box_reach = length(bx.half) + MARGIN;
+}
+
+// Geom g, a box at world pose (gc, gr), against the box and the ground.
+fn box_geom(g: u32, gc: vec3<f32>, gr: vec4<f32>) {
+    let geom = geoms[g];
+    if (geom.flags & GEOM_COLLIDE) == 0u {
+        return;
+    }
+    let b = i32(geom.body);
+    let e = geom.size.xyz;
+    if length(gc - bc) < box_reach + length(geom.size.xyz) + geom.size.x {
+        for (var k = 0u; k < 8u; k++) {
+            let p = corner(gc, gr, e, k);
+            let f = point_box(p, bc, br, bx.half);
+            add_contact(p, f.w, f.xyz, mu_box, CON_BOX, b, contact_key(g, k));
         }
-        let b = i32(geom.body);
-        let gc = xp[geom.body] + quat_rotate(xr[geom.body], geom.pos.xyz);
-        let gr = quat_mul(xr[geom.body], geom.quat);
-        let near_box = length(gc - bc) < box_reach + length(geom.size.xyz) + geom.size.x;
-        if geom.kind == GEOM_BOX {
-            let e = geom.size.xyz;
-            if near_box {
-                for (var k = 0u; k < 8u; k++) {
-                    let p = corner(gc, gr, e, k);
-                    let f = point_box(p, bc, br, bx.half);
-                    add_contact(p, f.w, f.xyz, mu_box, CON_BOX, b, contact_key(g, k));
-                }
-                for (var k = 0u; k < 8u; k++) {
-                    let p = corner(bc, br, bx.half, k);
-                    let f = point_box(p, gc, gr, e);
-                    add_contact(p, f.w, -f.xyz, mu_box, CON_BOX, b, contact_key(g, 8u + k));
-                }
-            }
-            if gc.z < length(e) + MARGIN {
-                for (var k = 0u; k < 8u; k++) {
-                    let p = corner(gc, gr, e, k);
-                    add_contact(p, p.z, up, opt.friction, CON_GROUND, b, contact_key(g, 16u + k));
-                }
-            }
-        } else {
-            // Sphere: one centre; capsule or cylinder: the segment along local z.
-            let radius = geom.size.x;
-            let half = select(geom.size.y, 0.0, geom.kind == GEOM_SPHERE);
-            let axis = quat_rotate(gr, vec3<f32>(0.0, 0.0, half));
-            if near_box {
-                sphere_box(gc - axis, radius, bc, br, bx.half, mu_box, b, contact_key(g, 0u));
-                if half > 0.0 {
-                    sphere_box(gc, radius, bc, br, bx.half, mu_box, b, contact_key(g, 1u));
-                    sphere_box(gc + axis, radius, bc, br, bx.half, mu_box, b, contact_key(g, 2u));
-                }
-            }
-            let near_ground = gc.z < half + radius + MARGIN;
-            for (var k = 0u; near_ground && k < select(2u, 1u, half == 0.0); k++) {
-                let s = gc + axis * select(-1.0, 1.0, k == 1u);
-                add_contact(s - up * radius, s.z - radius, up, opt.friction, CON_GROUND, b, contact_key(g, 16u + k));
-            }
+        for (var k = 0u; k < 8u; k++) {
+            let p = corner(bc, br, bx.half, k);
+            let f = point_box(p, gc, gr, e);
+            add_contact(p, f.w, -f.xyz, mu_box, CON_BOX, b, contact_key(g, 8u + k));
         }
     }
-    ncon[env] = n_found;
+    if gc.z < length(e) + MARGIN {
+        for (var k = 0u; k < 8u; k++) {
+            let p = corner(gc, gr, e, k);
+            add_contact(p, p.z, UP, opt.friction, CON_GROUND, b, contact_key(g, 16u + k));
+        }
+    }
+}
+
+// Geom g, a sphere (one centre) or a capsule or cylinder (the segment along local z), at world pose
+// (gc, gr), against the box and the ground.
+fn round_geom(g: u32, gc: vec3<f32>, gr: vec4<f32>) {
+    let geom = geoms[g];
+    if (geom.flags & GEOM_COLLIDE) == 0u {
+        return;
+    }
+    let b = i32(geom.body);
+    let radius = geom.size.x;
+    let half = select(geom.size.y, 0.0, geom.kind == GEOM_SPHERE);
+    let axis = quat_rotate(gr, vec3<f32>(0.0, 0.0, half));
+    if length(gc - bc) < box_reach + length(geom.size.xyz) + geom.size.x {
+        sphere_box(gc - axis, radius, bc, br, bx.half, mu_box, b, contact_key(g, 0u));
+        if half > 0.0 {
+            sphere_box(gc, radius, bc, br, bx.half, mu_box, b, contact_key(g, 1u));
+            sphere_box(gc + axis, radius, bc, br, bx.half, mu_box, b, contact_key(g, 2u));
+        }
+    }
+    let near_ground = gc.z < half + radius + MARGIN;
+    for (var k = 0u; near_ground && k < select(2u, 1u, half == 0.0); k++) {
+        let s = gc + axis * select(-1.0, 1.0, k == 1u);
+        add_contact(s - UP * radius, s.z - radius, UP, opt.friction, CON_GROUND, b, contact_key(g, 16u + k));
+    }
 }

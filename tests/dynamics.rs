@@ -6,6 +6,7 @@ mod common;
 use common::{Rng, max_abs_diff, model, random_qpos};
 use grasp_gpu::config::Config;
 use grasp_gpu::cpu;
+use grasp_gpu::model::{BodyDesc, JointDesc, JointKind, Model};
 use grasp_gpu::sim::Sim;
 
 fn sim() -> Sim {
@@ -83,12 +84,11 @@ fn random_batch(sim: &Sim, n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>
     (qpos, qvel, ctrl)
 }
 
-#[test]
-fn gpu_smooth_dynamics_match_cpu_twin_on_random_states() {
-    let sim = sim();
+/// One substep of the smooth dynamics of 2048 random states on the GPU and in the CPU twin.
+fn gpu_matches_twin(sim: &Sim) {
     let m = &sim.model;
     let (n, nv) = (2048, m.nv);
-    let (qpos, qvel, ctrl) = random_batch(&sim, n, 11);
+    let (qpos, qvel, ctrl) = random_batch(sim, n, 11);
     let s = sim.state(n).unwrap();
     s.set_qpos(sim.gpu, &qpos);
     s.set_qvel(sim.gpu, &qvel);
@@ -113,6 +113,41 @@ fn gpu_smooth_dynamics_match_cpu_twin_on_random_states() {
     eprintln!("GPU vs twin, one substep of {n} envs: qm {:e}, qfrc_bias {:e}, qvel_smooth {:e}, qld {:e}", e[0], e[1], e[2], e[3]);
     assert!(e[0] < 1e-4 && e[1] < 1e-3 && e[3] < 1e-4, "qm {:e}, qfrc_bias {:e}, qld {:e}", e[0], e[1], e[3]);
     assert!(e[2] < 1e-3, "qvel_smooth {:e}", e[2]);
+}
+
+#[test]
+fn gpu_smooth_dynamics_match_cpu_twin_on_random_states() {
+    gpu_matches_twin(&sim());
+}
+
+/// The shader's entry point is written for the model's tree (src/sim/dynamics.rs): on a tree with a
+/// branch (a hinge on link3 carrying a slide, after the fingers), whose dofs are not one chain, it
+/// still computes what the twin's generic walks do.
+#[test]
+fn gpu_smooth_dynamics_match_cpu_twin_on_a_branched_tree() {
+    let mut cfg = Config::default();
+    let mut desc = model().desc;
+    let link3 = desc.body("link3").unwrap();
+    let body = |name: &str, parent: usize, kind: JointKind, axis: [f64; 3], range: [f64; 2]| BodyDesc {
+        name: name.into(),
+        parent: Some(parent),
+        pos: [0.06, -0.02, 0.1],
+        quat: [0.96, 0.0, 0.28, 0.0],
+        joint: Some(JointDesc { name: format!("{name}_joint"), kind, axis, range: Some(range) }),
+        mass: 0.7,
+        com: [0.02, 0.01, 0.05],
+        inertia: [3e-3, 2e-3, 1e-3, 2e-4, -1e-4, 1e-4],
+        collision: Vec::new(),
+        visual: Vec::new(),
+    };
+    desc.bodies.push(body("side", link3, JointKind::Hinge, [0.0, 0.6, 0.8], [-1.0, 1.0]));
+    desc.bodies.push(body("side_tip", desc.bodies.len() - 1, JointKind::Slide, [1.0, 0.0, 0.0], [0.0, 0.05]));
+    for (v, x) in [(&mut cfg.control.kp, 50.0), (&mut cfg.control.kv, 5.0), (&mut cfg.control.force_limit, 20.0)] {
+        v.extend([x, x]);
+    }
+    let sim = Sim::from_model(Model::from_desc(desc, &cfg).unwrap(), &cfg).unwrap();
+    assert_eq!((sim.model.n_body(), sim.model.nv), (13, 11));
+    gpu_matches_twin(&sim);
 }
 
 #[test]

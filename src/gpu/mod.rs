@@ -5,7 +5,7 @@ mod buffer;
 pub(crate) mod kernel;
 pub mod shaders;
 
-pub use kernel::WORKGROUP;
+pub use kernel::{Generated, WORKGROUP};
 
 use anyhow::{Context, Result};
 use burn::backend::wgpu::{RuntimeOptions, WgpuSetup, try_init_device, wgpu};

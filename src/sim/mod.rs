@@ -9,11 +9,12 @@ mod kinematics;
 mod pipeline;
 mod solve;
 mod state;
+mod tree;
 
 pub use state::{Frame, State};
 
 use crate::config::Config;
-use crate::gpu::Gpu;
+use crate::gpu::{Generated, Gpu};
 use crate::model::Model;
 use crate::model::gpu::{FreeBox, IkOpt, Opt};
 use anyhow::Result;
@@ -41,6 +42,9 @@ pub struct Sim {
     ik_opt_buf: Handle,
     /// IkOpt with the gripper at control.gripper_closed (the scripted close and lift).
     ik_closed_buf: Handle,
+    /// dynamics.wgsl and collide.wgsl with their entry points written for this model.
+    dynamics_shader: Generated,
+    collide_shader: Generated,
 }
 
 impl Sim {
@@ -62,14 +66,17 @@ impl Sim {
             finger0: finger(model.left_finger),
             finger1: finger(model.right_finger),
         };
+        let geoms = model.moving_collision_geoms();
         Ok(Self {
             gpu,
             bodies: gpu.upload(&model.bodies),
             dofs: gpu.upload(&model.dofs),
-            geoms: gpu.upload(&model.moving_collision_geoms()),
+            geoms: gpu.upload(&geoms),
             opt_buf: gpu.upload(&[opt]),
             ik_opt_buf: gpu.upload(&[ik_opt]),
             ik_closed_buf: gpu.upload(&[IkOpt { gripper: cfg.control.gripper_closed, ..ik_opt }]),
+            dynamics_shader: dynamics::shader(&model),
+            collide_shader: collide::shader(&model, &geoms),
             model,
             opt,
             ik_opt,
