@@ -38,10 +38,15 @@
 // | 12      | ncon        | (n_env) u32      | valid contacts (in)                               |            |
 // | 13      | efc         | (nv + 3 MAX_CON, 2, nv + 6, n_env) | scratch: rows' J, M^-1 J^T     |            |
 // | 14      | impulse     | (n_env, MAX_CON) | Impulse: the last solve's, by contact (in, out)   | N s        |
-// Bindings 0 to 5 are declared by the includes (shared/tree.wgsl, shared/joint_space.wgsl).
+// Bindings 0 and 1 are declared by the include (shared/tree.wgsl).
 
-//!include shared/joint_space.wgsl
+//!include shared/tree.wgsl
+//!include shared/linalg.wgsl
 
+@group(0) @binding(2) var<storage, read_write> dofs: array<Dof>;
+@group(0) @binding(3) var<storage, read_write> opt: Opt;
+@group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
+@group(0) @binding(5) var<storage, read_write> qvel: array<f32>;
 @group(0) @binding(6) var<storage, read_write> qvel_smooth: array<f32>;
 @group(0) @binding(7) var<storage, read_write> qld: array<f32>;
 @group(0) @binding(8) var<storage, read_write> boxes: array<FreeBox>;
