@@ -2,7 +2,9 @@
 // check, episode counter, keypoint reward (before any reset), done / time_out, reset of done
 // environments (robot home, box at a random pose), then the 14-float privileged observation.
 // With opt.mode = RESET*, only the reset (of every environment) and the observation.
-// CPU twin: src/cpu/grasp_task.rs. Dispatcher: src/task/grasp.rs.
+// CPU twin: src/cpu/grasp_task.rs. Dispatcher: src/task/grasp.rs, which writes this stage's `fn main`
+// for the model's tree (src/sim/tree.rs says why): it finds the fingers' poses at qpos, calls
+// advance(), and observe() with the fingers' poses at the joint positions after it.
 //
 // | binding | name       | shape         | meaning                                          | unit     |
 // |---------|------------|---------------|--------------------------------------------------|----------|
@@ -24,10 +26,13 @@
 // | 15      | nonfinite  | (1) atomic    | environments reset for non-finite state, total   |          |
 // | 16      | box_vel    | (n_env, 6)    | box velocity (out at reset: 0; used when free)   | m/s, rad/s |
 
-//!include shared/tree.wgsl
+//!include shared/quat.wgsl
+//!include shared/model.wgsl
 //!include shared/rng.wgsl
 //!include shared/task.wgsl
 
+@group(0) @binding(0) var<storage, read_write> dims: Dims;
+@group(0) @binding(1) var<storage, read_write> bodies: array<Body>;
 @group(0) @binding(2) var<storage, read_write> opt: TaskOpt;
 @group(0) @binding(3) var<storage, read_write> home: array<f32>;
 @group(0) @binding(4) var<storage, read_write> qpos: array<f32>;
@@ -58,36 +63,39 @@ fn keypoint(k: u32) -> vec3<f32> {
     return o;
 }
 
-// Sum of the distances between the gripper's and the box's keypoints (poses from tree_fk).
-fn keypoint_distance(bp: vec3<f32>, bq: vec4<f32>) -> f32 {
-    let gp = 0.5 * (xp[opt.left] + xp[opt.right]) - vec3<f32>(0.0, 0.0, opt.tip_offset);
-    let gq = xr[opt.left];
+// The gripper's frame from the fingers' poses: the midpoint of the two fingers' origins, and the
+// left finger's orientation.
+struct Fingers {
+    mid: vec3<f32>,
+    quat: vec4<f32>,
+}
+
+// Sum of the distances between the gripper's and the box's keypoints.
+fn keypoint_distance(f: Fingers, bp: vec3<f32>, bq: vec4<f32>) -> f32 {
+    let gp = f.mid - vec3<f32>(0.0, 0.0, opt.tip_offset);
     var d = 0.0;
     for (var k = 0u; k < 7u; k++) {
         let o = keypoint(k);
-        d += length(gp + quat_rotate(gq, o) - bp - quat_rotate(bq, o));
+        d += length(gp + quat_rotate(f.quat, o) - bp - quat_rotate(bq, o));
     }
     return d;
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let env = gid.x;
-    if env >= dims.n_env {
-        return;
-    }
+// The step of environment env up to its observation, with the fingers f at its qpos: non-finite
+// check, counter, reward, done / time_out, and the reset where due. True where it reset: then qpos
+// holds the home position.
+fn advance(env: u32, f: Fingers) -> bool {
     let nq = min(dims.nq, MAX_DOF);
-    let nv = n_dof();
+    let nv = min(dims.nv, MAX_DOF);
     var ok = true;
     for (var i = 0u; i < nq; i++) {
-        q[i] = qpos[env * dims.nq + i];
-        ok = ok && finite(q[i]);
+        ok = ok && finite(qpos[env * dims.nq + i]);
     }
     for (var i = 0u; i < nv; i++) {
         ok = ok && finite(qvel[env * dims.nv + i]);
     }
-    var bp = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
-    var bq = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
+    let bp = vec3<f32>(box_pose[env * 7u], box_pose[env * 7u + 1u], box_pose[env * 7u + 2u]);
+    let bq = vec4<f32>(box_pose[env * 7u + 3u], box_pose[env * 7u + 4u], box_pose[env * 7u + 5u], box_pose[env * 7u + 6u]);
     for (var k = 0u; k < 4u; k++) {
         ok = ok && finite(bq[k]) && (k == 3u || finite(bp[k]));
     }
@@ -99,8 +107,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if opt.mode == MODE_STEP {
         ep.len += 1u;
         if ok {
-            tree_fk();
-            r = exp(-keypoint_distance(bp, bq)) * opt.reward_scale * opt.dt;
+            r = exp(-keypoint_distance(f, bp, bq)) * opt.reward_scale * opt.dt;
         } else {
             atomicAdd(&nonfinite[0], 1u);
         }
@@ -116,7 +123,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 
     if reset {
         for (var i = 0u; i < nq; i++) {
-            q[i] = home[i];
             qpos[env * dims.nq + i] = home[i];
             ctrl[env * dims.nv + i] = home[i];
         }
@@ -129,23 +135,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let c = ep.resets * DRAWS_PER_RESET;
         let u = vec4<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u), 0.0, rand01(opt.seed, env, c + 2u));
         let s = opt.box_lo + (opt.box_hi - opt.box_lo) * u; // x, y, z (lo = hi), yaw
-        bp = s.xyz;
-        bq = quat_mul(quat_axis_angle(vec3<f32>(0.0, 0.0, 1.0), s.w), vec4<f32>(0.0, 1.0, 0.0, 0.0));
+        let q = quat_mul(quat_axis_angle(vec3<f32>(0.0, 0.0, 1.0), s.w), vec4<f32>(0.0, 1.0, 0.0, 0.0));
         for (var k = 0u; k < 3u; k++) {
-            box_pose[env * 7u + k] = bp[k];
+            box_pose[env * 7u + k] = s[k];
         }
         for (var k = 0u; k < 4u; k++) {
-            box_pose[env * 7u + 3u + k] = bq[k];
+            box_pose[env * 7u + 3u + k] = q[k];
         }
         ep.len = select(0u, min(u32(rand01(opt.seed, env, c + 3u) * f32(opt.max_len)), opt.max_len - 1u), opt.mode == MODE_RESET_SPREAD);
         ep.sum = 0.0;
         ep.resets += 1u;
     }
     episode[env] = ep;
+    return reset;
+}
 
-    tree_fk();
-    let fp = 0.5 * (xp[opt.left] + xp[opt.right]);
-    let fq = xr[opt.left];
+// The privileged observation of environment env, with the fingers f and the box at its box_pose.
+fn observe(env: u32, f: Fingers) {
+    let b = env * 7u;
+    let bp = vec3<f32>(box_pose[b], box_pose[b + 1u], box_pose[b + 2u]);
+    let bq = vec4<f32>(box_pose[b + 3u], box_pose[b + 4u], box_pose[b + 5u], box_pose[b + 6u]);
+    let fp = f.mid;
+    let fq = f.quat;
     let o = env * N_OBS;
     let v = array<f32, 14>(fp.x - bp.x, fp.y - bp.y, fp.z - bp.z, fq.x, fq.y, fq.z, fq.w, bp.x, bp.y, bp.z, bq.x, bq.y, bq.z, bq.w);
     for (var k = 0u; k < N_OBS; k++) {

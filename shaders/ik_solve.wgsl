@@ -1,7 +1,8 @@
 // The full IK: joint positions that put the hand at a target pose, by damped least squares iterated
 // from the current configuration within the joint limits; converged when the position error is below
 // pos_tol and the rotation error below rot_tol, else flagged after max_iter iterations.
-// CPU twin: src/cpu/ik.rs (ik_solve). Dispatcher: src/sim/ik.rs.
+// CPU twin: src/cpu/ik.rs (ik_solve). Dispatcher: src/sim/ik.rs, which writes this stage's `fn main`
+// for the model's tree (src/sim/tree.rs says why) and appends it to what is here.
 //
 // | binding | name      | shape         | meaning                                  | unit     |
 // |---------|-----------|---------------|------------------------------------------|----------|
@@ -14,9 +15,9 @@
 // | 6       | solution  | (n_env, nq)   | joint positions reached (out)            | rad, m   |
 // | 7       | converged | (n_env)       | 1 if within tolerance, else 0 (out)      |          |
 // | 8       | ctrl      | (n_env, nv)   | PD targets: the solution, fingers at opt.gripper (out) | rad, m |
-// Bindings 0 to 3 are declared by the includes (shared/tree.wgsl, shared/dls.wgsl).
+// Bindings 0 to 3 are declared by the include (shared/ik.wgsl).
 
-//!include shared/dls.wgsl
+//!include shared/ik.wgsl
 
 @group(0) @binding(4) var<storage, read_write> dofs: array<Dof>;
 @group(0) @binding(5) var<storage, read_write> goal: array<f32>;
@@ -44,43 +45,4 @@ fn rotation_error(want: vec4<f32>, cur: vec4<f32>) -> vec3<f32> {
 fn clamp_len(v: vec3<f32>, m: f32) -> vec3<f32> {
     let l = length(v);
     return select(v, v * (m / l), l > m);
-}
-
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let env = gid.x;
-    if !ik_begin(env) {
-        return;
-    }
-    let nv = n_dof();
-    let o = env * 7u;
-    let tp = vec3<f32>(goal[o], goal[o + 1u], goal[o + 2u]);
-    let tq = quat_normalize(vec4<f32>(goal[o + 3u], goal[o + 4u], goal[o + 5u], goal[o + 6u]));
-    var ok = 0.0;
-    for (var it = 0u; it <= opt.max_iter; it++) {
-        tree_fk();
-        let hp = xp[dims.body];
-        let ep = tp - hp;
-        let er = rotation_error(tq, xr[dims.body]);
-        if length(ep) < opt.pos_tol && length(er) < opt.rot_tol {
-            ok = 1.0;
-            break;
-        }
-        if it == opt.max_iter {
-            break;
-        }
-        tree_jacobian(dims.body, hp);
-        let sp = clamp_len(ep, MAX_STEP_POS);
-        let sr = clamp_len(er, MAX_STEP_ROT);
-        dls(array<f32, 6>(sp.x, sp.y, sp.z, sr.x, sr.y, sr.z), opt.damping);
-        for (var i = 0u; i < nv; i++) {
-            let rg = dofs[i].range;
-            q[i] = select(q[i] + dq[i], clamp(q[i] + dq[i], rg.x, rg.y), rg.x <= rg.y);
-        }
-    }
-    for (var i = 0u; i < nv; i++) {
-        solution[env * dims.nq + i] = q[i];
-        ctrl[env * dims.nv + i] = select(q[i], opt.gripper, i == opt.finger0 || i == opt.finger1);
-    }
-    converged[env] = ok;
 }

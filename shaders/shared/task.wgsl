@@ -13,8 +13,8 @@ struct TaskOpt {
     seed: u32,
     max_len: u32,        // episode length (control steps)
     mode: u32,           // MODE_*
-    left: u32,           // body of the left finger (its orientation is the gripper's)
-    right: u32,          // body of the right finger
+    left: u32,           // body of the left finger (its orientation is the gripper's; the twin reads
+    right: u32,          // these two, the GPU's entry point has them as literals), of the right finger
     dt: f32,             // control step (s): reward = exp(-distance) * reward_scale * dt
     reward_scale: f32,
     keypoint: f32,       // keypoint distance from a frame's origin (m)

@@ -1,4 +1,5 @@
-//! Twins of shaders/shared/dls.wgsl, shaders/ik.wgsl and shaders/ik_solve.wgsl.
+//! Twins of the IK stages, shaders/ik.wgsl and shaders/ik_solve.wgsl, and of their damped least squares
+//! step (written out for the model by src/sim/ik.rs).
 
 use super::linalg::{chol_factor, chol_solve};
 use super::math::{V3, dot, length, quat_conj, quat_mul, quat_normalize};

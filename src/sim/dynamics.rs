@@ -138,36 +138,15 @@ fn entry_point(o: &mut String, model: &Model) {
         w!("var x{i} = u{i}.x;\n    a{i}_{i} += h * u{i}.y;");
     }
 
-    // Cholesky factor in place (chol_factor's order), qld's lower triangle, then the solve.
-    for j in 0..nv {
-        w!("var piv{j} = a{j}_{j};");
-        for k in 0..j {
-            w!("piv{j} -= a{j}_{k} * a{j}_{k};");
-        }
-        w!("a{j}_{j} = sqrt(max(piv{j}, 1e-20));");
-        for i in j + 1..nv {
-            for k in 0..j {
-                w!("a{i}_{j} -= a{i}_{k} * a{j}_{k};");
-            }
-            w!("a{i}_{j} = a{i}_{j} / a{j}_{j};");
-        }
-    }
+    // Cholesky factor in place, qld's lower triangle, then the solve.
+    tree::cholesky(o, nv);
     for i in 0..nv {
         for j in 0..=i {
             w!("qld[env * {}u + {}u] = a{i}_{j};", nv * nv, i * nv + j);
         }
     }
+    tree::chol_solve(o, nv);
     for i in 0..nv {
-        for k in 0..i {
-            w!("x{i} -= a{i}_{k} * x{k};");
-        }
-        w!("x{i} = x{i} / a{i}_{i};");
-    }
-    for i in (0..nv).rev() {
-        for k in i + 1..nv {
-            w!("x{i} -= a{k}_{i} * x{k};");
-        }
-        w!("x{i} = x{i} / a{i}_{i};");
         w!("qvel_smooth[env * {nv}u + {i}u] = qd{i} + h * x{i};");
     }
 }

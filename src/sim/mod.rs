@@ -9,7 +9,7 @@ mod kinematics;
 mod pipeline;
 mod solve;
 mod state;
-mod tree;
+pub(crate) mod tree;
 
 pub use state::{Frame, State};
 
@@ -42,9 +42,11 @@ pub struct Sim {
     ik_opt_buf: Handle,
     /// IkOpt with the gripper at control.gripper_closed (the scripted close and lift).
     ik_closed_buf: Handle,
-    /// dynamics.wgsl and collide.wgsl with their entry points written for this model.
+    /// The stages with their entry points written for this model (src/sim/tree.rs).
     dynamics_shader: Generated,
     collide_shader: Generated,
+    ik_shader: Generated,
+    ik_solve_shader: Generated,
 }
 
 impl Sim {
@@ -77,6 +79,8 @@ impl Sim {
             ik_closed_buf: gpu.upload(&[IkOpt { gripper: cfg.control.gripper_closed, ..ik_opt }]),
             dynamics_shader: dynamics::shader(&model),
             collide_shader: collide::shader(&model, &geoms),
+            ik_shader: ik::step_shader(&model),
+            ik_solve_shader: ik::solve_shader(&model),
             model,
             opt,
             ik_opt,

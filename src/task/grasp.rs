@@ -18,6 +18,9 @@
 use super::gpu::{Episode, MODE_RESET, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
 use crate::config::Config;
 use crate::rl::env::{Observations, Step, VecEnv};
+use crate::gpu::Generated;
+use crate::model::Model;
+use crate::sim::tree::{self, wgsl};
 use crate::sim::{Sim, State};
 use anyhow::{Result, bail};
 use burn::tensor::Tensor;
@@ -30,6 +33,8 @@ pub struct GraspEnv {
     episode_length_s: f32,
     /// TaskOpt for MODE_STEP, MODE_RESET, MODE_RESET_SPREAD.
     opts: [Handle; 3],
+    /// grasp_task.wgsl with its entry point written for the model.
+    shader: Generated,
     home: Handle,
     pub episode: Handle,
     pub obs: Handle,
@@ -70,6 +75,7 @@ impl GraspEnv {
         let state = sim.state(n_env)?;
         Ok(Self {
             opts: [MODE_STEP, MODE_RESET, MODE_RESET_SPREAD].map(|mode| gpu.upload(&[TaskOpt { mode, ..opt }])),
+            shader: shader(m),
             home: gpu.upload(&cfg.control.default_qpos),
             episode: gpu.upload(&vec![Episode::default(); n_env]),
             obs: zeros(n_env * N_OBS),
@@ -89,8 +95,8 @@ impl GraspEnv {
     /// The task stage alone (grasp_task.wgsl) in `mode` (MODE_STEP after physics, or a reset).
     pub fn task(&self, mode: u32) {
         let s = &self.state;
-        self.sim.gpu.launch(
-            "grasp_task",
+        self.sim.gpu.launch_generated(
+            &self.shader,
             s.n_env as u32,
             &[
                 &s.dims,
@@ -138,6 +144,24 @@ impl GraspEnv {
     fn flat(&self, h: &Handle) -> Tensor<1> {
         self.sim.gpu.tensor(h, [self.state.n_env])
     }
+}
+
+/// shaders/grasp_task.wgsl completed with its entry point for `model`: the fingers' poses at qpos,
+/// `advance`, and `observe` with the fingers' poses at the joint positions after it (home where the
+/// environment reset).
+fn shader(model: &Model) -> Generated {
+    let (l, r) = (model.left_finger, model.right_finger);
+    let fingers = format!("Fingers(0.5 * (xp{l} + xp{r}), xr{l})");
+    tree::stage("grasp_task", model, |o| {
+        wgsl!(o, "{{");
+        tree::fk(o, model);
+        wgsl!(o, "let f = {fingers};\n    if !advance(env, f) {{\n        observe(env, f);\n        return;\n    }}\n    }}");
+        for i in 0..model.nq {
+            wgsl!(o, "q{i} = home[{i}];");
+        }
+        tree::fk(o, model);
+        wgsl!(o, "observe(env, {fingers});");
+    })
 }
 
 impl VecEnv for GraspEnv {
