@@ -65,13 +65,12 @@ pub(crate) fn jacobian(o: &mut String, model: &Model, b: usize, point: &str) -> 
     let mut k = Some(b);
     while let Some(kb) = k {
         let body = &model.bodies[kb];
-        let d = body.dof_adr as usize;
-        match body.jnt_type {
-            JNT_FIXED => {}
-            JNT_HINGE => wgsl!(o, "let ja{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let jl{d} = cross(ja{d}, {point} - xp{kb});"),
-            _ => wgsl!(o, "let jl{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let ja{d} = vec3<f32>(0.0);"),
-        }
         if body.jnt_type != JNT_FIXED {
+            let d = body.dof_adr as usize;
+            match body.jnt_type {
+                JNT_HINGE => wgsl!(o, "let ja{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let jl{d} = cross(ja{d}, {point} - xp{kb});"),
+                _ => wgsl!(o, "let jl{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let ja{d} = vec3<f32>(0.0);"),
+            }
             dofs.push(d);
         }
         k = usize::try_from(body.parent).ok();
@@ -80,8 +79,9 @@ pub(crate) fn jacobian(o: &mut String, model: &Model, b: usize, point: &str) -> 
     dofs
 }
 
-/// chol_factor (shared/linalg.wgsl) written out: the lower triangle a{i}_{j}, i >= j, of an n x n
-/// symmetric positive definite matrix becomes its Cholesky factor L, in place.
+/// The Cholesky factorisation written out, in its twin's order (src/cpu/linalg.rs, chol_factor): the
+/// lower triangle a{i}_{j}, i >= j, of an n x n symmetric positive definite matrix becomes its
+/// factor L, in place.
 pub(crate) fn cholesky(o: &mut String, n: usize) {
     for j in 0..n {
         wgsl!(o, "var piv{j} = a{j}_{j};");
