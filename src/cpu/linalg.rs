@@ -1,5 +1,5 @@
-//! Twin of shaders/shared/linalg.wgsl (chol_solve) and of the factorisation the generated stages write
-//! out (src/sim/tree.rs, cholesky): Cholesky of a small SPD matrix, row-major n x n, in place.
+//! Twin of the Cholesky factorisation and solve the generated stages write out (src/sim/tree.rs,
+//! cholesky and chol_solve): a small SPD matrix, row-major n x n, factored in place.
 
 /// The lower triangle of `a` becomes L with L L^T = a.
 pub fn chol_factor(a: &mut [f32], n: usize) {

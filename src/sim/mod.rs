@@ -47,6 +47,7 @@ pub struct Sim {
     collide_shader: Generated,
     ik_shader: Generated,
     ik_solve_shader: Generated,
+    solve_shader: Generated,
 }
 
 impl Sim {
@@ -81,6 +82,7 @@ impl Sim {
             collide_shader: collide::shader(&model, &geoms),
             ik_shader: ik::step_shader(&model),
             ik_solve_shader: ik::solve_shader(&model),
+            solve_shader: solve::shader(&model),
             model,
             opt,
             ik_opt,

@@ -14,7 +14,6 @@
 //! | qld          | (n_env, nv, nv)    | Cholesky factor of M + h(D + Kv), lower         |            |
 //! | contacts     | (n_env, MAX_CON)   | Contact: point, gap, normal, friction, bodies   | m          |
 //! | ncon         | (n_env) u32        | valid entries of contacts                      |            |
-//! | efc          | (nv + 3 MAX_CON, 2, nv + 6, n_env) | the solver's scratch: rows' J, M^-1 J^T |    |
 //! | impulse      | (n_env, MAX_CON)   | Impulse: each contact's at the last solve, by key | N s     |
 //! | ik_goal      | (n_env, 7)         | full IK: hand position + quaternion to reach   | m, wxyz    |
 //! | ik_solution  | (n_env, nq)        | full IK: joint positions found                 | rad, m     |
@@ -45,7 +44,6 @@ pub struct State {
     pub qld: Handle,
     pub contacts: Handle,
     pub ncon: Handle,
-    pub(super) efc: Handle,
     pub impulse: Handle,
     pub ik_goal: Handle,
     pub ik_solution: Handle,
@@ -69,16 +67,11 @@ pub struct Frame {
     pub hand_jacobian: Vec<f32>,
 }
 
-/// Floats of one environment's solver scratch (efc), its largest buffer.
-fn efc_len(nv: usize) -> usize {
-    (nv + 3 * MAX_CON) * 2 * (nv + 6)
-}
-
 impl State {
     /// The most environments one state holds on `gpu`: every buffer within the device's largest
     /// binding, every dispatch within one grid dimension.
     pub(super) fn max_envs(gpu: &Gpu, model: &Model) -> usize {
-        let largest = (efc_len(model.nv) * 4).max(MAX_CON * std::mem::size_of::<Contact>()) as u64;
+        let largest = (model.nv * model.nv * 4).max(MAX_CON * std::mem::size_of::<Contact>()) as u64;
         ((gpu.max_binding_bytes() / largest) as usize).min(gpu.limits.max_compute_workgroups_per_dimension as usize * crate::gpu::kernel::WORKGROUP as usize)
     }
 
@@ -100,7 +93,6 @@ impl State {
             qld: zeros(n_env * nv * nv),
             contacts: gpu.upload(&vec![Contact::zeroed(); n_env * MAX_CON]),
             ncon: gpu.upload(&vec![0u32; n_env]),
-            efc: zeros(n_env * efc_len(nv)),
             impulse: gpu.upload(&vec![Impulse::NONE; n_env * MAX_CON]),
             ik_goal: zeros(n_env * 7),
             ik_solution: zeros(n_env * nq),
