@@ -77,8 +77,9 @@ fn entry_point(o: &mut String, model: &Model) {
     w!("if n_con > 0u || {} {{", list(&|i| format!("lim{i}"), nv, " || "));
     rows(o, model);
     sweeps(o, nv);
+    // A slot past the contacts kept its starting NO_KEY and zero impulses: NO_IMPULSE.
     for c in 0..MAX_CON {
-        w!("impulse[env * MAX_CON + {c}u] = NO_IMPULSE;\n    if {c}u < n_con {{\n    impulse[env * MAX_CON + {c}u] = Impulse(ck{c}, cl{c}.x, cl{c}.y, cl{c}.z);\n    }}");
+        w!("impulse[env * MAX_CON + {c}u] = Impulse(ck{c}, cl{c}.x, cl{c}.y, cl{c}.z);");
     }
     w!("}} else if impulse[env * MAX_CON].key != NO_KEY {{");
     for c in 0..MAX_CON {
