@@ -6,7 +6,8 @@
 //! the SIMD lanes, and the solve took 55 to 64 ms a call at 2048 environments where the teacher
 //! works the box. Here each row is named scalars: a dof's limit row, or a contact slot's three rows
 //! (normal, two tangents, as vec3 components), with the arm's dofs and the box's 6 slots literal.
-//! A slot past the environment's contacts, or a dof within its range, is skipped by a branch.
+//! A slot past the environment's contacts, or a dof within its range, sits behind a branch (which
+//! Mesa 22.3's lavapipe runs masked, and a GPU or a later lavapipe skips where no thread takes it).
 
 use super::tree::{self, wgsl};
 use super::{Sim, State};
@@ -151,6 +152,7 @@ fn rows(o: &mut String, model: &Model) {
         };
         (0..bodies.len()).filter(|&b| below(b)).map(|b| format!("b == {b}")).collect::<Vec<_>>().join(" || ")
     };
+    let moved: Vec<String> = (0..nv).map(moves).collect();
     for c in 0..MAX_CON {
         w!("if {c}u < n_con {{");
         w!("let con = contacts[env * MAX_CON + {c}u];\n    let p = con.pos.xyz;\n    let n = con.normal.xyz;");
@@ -159,7 +161,7 @@ fn rows(o: &mut String, model: &Model) {
         // (body_a is the ground or the box).
         for (k, &kb) in dof_body.iter().enumerate() {
             let jl = if bodies[kb].jnt_type == JNT_HINGE { format!("cross(ja{k}, p - xp{kb})") } else { format!("ja{k}") };
-            w!("let jl{k} = {jl};\n    cj{c}_{k} = select(vec3<f32>(0.0), vec3<f32>(dot(jl{k}, n), dot(jl{k}, t1), dot(jl{k}, t2)), {});", moves(k));
+            w!("let jl{k} = {jl};\n    cj{c}_{k} = select(vec3<f32>(0.0), vec3<f32>(dot(jl{k}, n), dot(jl{k}, t1), dot(jl{k}, t2)), {});", moved[k]);
             w!("var x{k} = cj{c}_{k};");
         }
         tree::chol_solve(o, nv);
@@ -204,7 +206,7 @@ fn apply(o: &mut String, nv: usize, c: usize, e: &str, dl: &str) {
     wgsl!(o, "}}");
 }
 
-/// J v of slot c's row e, as `jv`.
+/// J v of slot c's row e, as the variable `name`.
 fn dot(o: &mut String, nv: usize, c: usize, e: &str, name: &str) {
     wgsl!(o, "var {name} = {};", (0..nv).map(|k| format!("cj{c}_{k}.{e} * v{k}")).collect::<Vec<_>>().join(" + "));
     wgsl!(o, "if free {{\n    {name} += {};\n    }}", (0..6).map(|k| format!("cb{c}_{k}.{e} * vb{k}")).collect::<Vec<_>>().join(" + "));

@@ -1,8 +1,8 @@
 //! Entry points written at run time for the model's tree: the stages of the control step, whose
 //! per-thread state would otherwise live in arrays indexed by body and dof (dynamics.wgsl,
-//! collide.wgsl, solve.wgsl, ik.wgsl, ik_solve.wgsl, grasp_task.wgsl). Their dispatchers append the `fn main`
-//! written here to the stage's static part, which holds the bindings and the formulas that do not
-//! depend on the tree.
+//! collide.wgsl, solve.wgsl, ik.wgsl, ik_solve.wgsl, grasp_task.wgsl). Their dispatchers append the
+//! `fn main` written here to the stage's static part, which holds the bindings and the formulas that
+//! do not depend on the tree.
 //!
 //! Why: a per-thread array stays in registers only where every index is a constant. The generic
 //! walks of shared/tree.wgsl index by body, parent and dof (`xp[bodies[b].parent]`), so each such
