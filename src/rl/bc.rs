@@ -77,11 +77,20 @@ impl Encoder {
 /// (column, row) position, in [-1, 1], under a softmax of gain * x over the map: (n, 2c), all columns
 /// first. Average pooling keeps how much of a feature each cell holds, not where in the cell it is;
 /// this keeps the position to a fraction of a cell (10 cm of the box's depth is about 2 pixels of a view).
+/// On the CPU one fused op (src/rl/keypoints.rs), elsewhere Burn's.
 fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
+    if super::conv::on_flex(&x.device()) {
+        return super::keypoints::keypoints(x, gain);
+    }
+    spatial_softmax(x, gain)
+}
+
+/// The keypoints of Burn's ops.
+fn spatial_softmax(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
     let [n, c, h, w] = x.dims();
     let p = softmax(x.reshape([n, c, h * w]) * gain.reshape([1, c, 1]), 2);
     let grid = |f: &dyn Fn(usize) -> f32| Tensor::<3>::from_data(TensorData::new((0..h * w).map(f).collect::<Vec<_>>(), [1, 1, h * w]), &p.device());
-    let at = |i: usize, m: usize| if m > 1 { 2.0 * i as f32 / (m - 1) as f32 - 1.0 } else { 0.0 };
+    let at = super::keypoints::coordinate;
     let (u, v) = (grid(&|k| at(k % w, w)), grid(&|k| at(k / w, h)));
     let expect = |g: Tensor<3>| (p.clone() * g).sum_dim(2).reshape([n, c]);
     Tensor::cat(vec![expect(u), expect(v)], 1)
@@ -580,6 +589,28 @@ mod tests {
         bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
         let gain = vals(bc.model.valid().encoder.keypoint_gain.expect("keypoints").val());
         assert!(gain.iter().all(|g| (g - 1.0).abs() > 1e-6), "{gain:?}");
+    }
+
+    #[test]
+    fn fused_keypoints_match_burns_ops_and_their_gradients() {
+        let dev = Device::flex().autodiff();
+        // A non-square map, gains of both signs and one far from 1, a channel with a sharp peak.
+        let (n, c, h, w) = (3, 4, 5, 7);
+        let mut x = Tensor::<4>::random([n, c, h, w], Distribution::Normal(0.5, 1.5), &dev).into_data().try_to_vec::<f32>().unwrap();
+        x[2 * h * w + 9] = 12.0;
+        let x = Tensor::<4>::from_data(TensorData::new(x, [n, c, h, w]), &dev).require_grad();
+        let gain = Tensor::<1>::from_data(TensorData::new(vec![1.0f32, 0.3, 2.5, -0.8], [c]), &dev).require_grad();
+        let (ours, burns) = (super::super::keypoints::keypoints(x.clone(), gain.clone()), spatial_softmax(x.clone(), gain.clone()));
+        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+            let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / (1e-3 + q.abs())).fold(0f32, f32::max);
+            assert!(a.len() == b.len() && worst < 1e-4, "{what}: off by {worst}");
+        };
+        close(vals(ours.clone().without_autodiff()), vals(burns.clone().without_autodiff()), "keypoints");
+        // A random weighting of the coordinates, so that every one's gradient differs.
+        let probe = Tensor::<2>::random([n, 2 * c], Distribution::Uniform(-1.0, 1.0), &dev);
+        let (g_ours, g_burn) = ((ours * probe.clone()).sum().backward(), (burns * probe).sum().backward());
+        close(vals(x.grad(&g_ours).unwrap()), vals(x.grad(&g_burn).unwrap()), "the maps' gradient");
+        close(vals(gain.grad(&g_ours).unwrap()), vals(gain.grad(&g_burn).unwrap()), "the gains' gradient");
     }
 
     #[test]

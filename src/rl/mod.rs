@@ -8,6 +8,7 @@ pub mod conv;
 pub mod distill;
 pub mod env;
 pub mod import;
+pub mod keypoints;
 pub mod linear;
 pub mod nets;
 pub mod norm;
