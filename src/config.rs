@@ -691,6 +691,20 @@ mod tests {
     }
 
     #[test]
+    fn student_fresh_is_the_keypoints_student_on_fresher_data() {
+        let load = |name: &str| Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap();
+        let (fresh, keypoints) = (load("student_fresh.toml"), load("student_keypoints.toml"));
+        let b = &fresh.bc;
+        assert_eq!((b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches), (20, 20, 2, 20));
+        // Mini-batches of the same 1000 samples, each sample trained on twice instead of five times.
+        let k = &keypoints.bc;
+        assert_eq!(b.num_envs * b.buffer_steps / b.mini_batches, k.num_envs * k.buffer_steps / k.mini_batches);
+        let mut back = fresh.clone();
+        back.bc = BcConfig { steps_per_env: k.steps_per_env, buffer_steps: k.buffer_steps, epochs: k.epochs, mini_batches: k.mini_batches, ..b.clone() };
+        assert_eq!(back, keypoints);
+    }
+
+    #[test]
     fn unknown_key_is_an_error() {
         let err = Config::from_toml("[robot]\ndampng = 1.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("dampng"), "{err:#}");
