@@ -89,9 +89,9 @@ fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
 fn spatial_softmax(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
     let [n, c, h, w] = x.dims();
     let p = softmax(x.reshape([n, c, h * w]) * gain.reshape([1, c, 1]), 2);
-    let grid = |f: &dyn Fn(usize) -> f32| Tensor::<3>::from_data(TensorData::new((0..h * w).map(f).collect::<Vec<_>>(), [1, 1, h * w]), &p.device());
-    let at = super::keypoints::coordinate;
-    let (u, v) = (grid(&|k| at(k % w, w)), grid(&|k| at(k / w, h)));
+    let map = |g: Vec<f32>| Tensor::<3>::from_data(TensorData::new(g, [1, 1, h * w]), &p.device());
+    let (u, v) = super::keypoints::grid(h, w);
+    let (u, v) = (map(u), map(v));
     let expect = |g: Tensor<3>| (p.clone() * g).sum_dim(2).reshape([n, c]);
     Tensor::cat(vec![expect(u), expect(v)], 1)
 }

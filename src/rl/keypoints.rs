@@ -38,7 +38,7 @@ pub fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
 }
 
 /// Position i of m along an axis, in [-1, 1] (the middle for m = 1).
-pub(super) fn coordinate(i: usize, m: usize) -> f32 {
+fn coordinate(i: usize, m: usize) -> f32 {
     if m > 1 { 2.0 * i as f32 / (m - 1) as f32 - 1.0 } else { 0.0 }
 }
 
@@ -56,7 +56,7 @@ fn softmax_expect(x: &[f32], gain: f32, u: &[f32], v: &[f32], p: &mut [f32]) -> 
 }
 
 /// The maps' coordinates: column, then row, of every position (h w each).
-fn grid(h: usize, w: usize) -> (Vec<f32>, Vec<f32>) {
+pub(super) fn grid(h: usize, w: usize) -> (Vec<f32>, Vec<f32>) {
     ((0..h * w).map(|k| coordinate(k % w, w)).collect(), (0..h * w).map(|k| coordinate(k / w, h)).collect())
 }
 
