@@ -276,8 +276,7 @@ pub struct BcConfig {
     /// The first convolution's channels give keypoints too: at the views' full resolution (stride 1),
     /// where a channel that picks out the box has the silhouette's centroid as its keypoint.
     pub first_keypoints: bool,
-    /// The keypoints' gains (inverse softmax temperatures) start at this value. Over a map of many
-    /// cells a gain of 1 leaves the softmax near uniform, the keypoint near the map's centre.
+    /// The keypoints' gains (inverse softmax temperatures) start at this value; they are learned.
     pub keypoint_gain: f32,
     /// Width of the fusion layer over both views' features (ReLU, then dropout).
     pub fusion: usize,
