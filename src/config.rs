@@ -273,11 +273,6 @@ pub struct BcConfig {
     /// Each view's features also carry, per channel of the last convolution, its keypoint: the
     /// expected image position under a softmax over the channel's map (not in the reference).
     pub keypoints: bool,
-    /// The first convolution's channels give keypoints too: at the views' full resolution (stride 1),
-    /// where a channel that picks out the box has the silhouette's centroid as its keypoint.
-    pub first_keypoints: bool,
-    /// The keypoints' gains (inverse softmax temperatures) start at this value; they are learned.
-    pub keypoint_gain: f32,
     /// Width of the fusion layer over both views' features (ReLU, then dropout).
     pub fusion: usize,
     pub dropout: f64,
@@ -288,6 +283,8 @@ pub struct BcConfig {
     /// Adam's learning rate and the global grad-norm clip (applied before the step).
     pub learning_rate: f64,
     pub max_grad_norm: f32,
+    /// Loss = MSE(action) + pose_weight x (both views' pose losses); 1 is the reference's sum.
+    pub pose_weight: f32,
     /// DAgger fallback: an environment executes the student's action where it is within this
     /// (Euclidean) distance of the teacher's, else the teacher's.
     pub dagger_threshold: f32,
@@ -314,14 +311,13 @@ impl Default for BcConfig {
             conv_channels: vec![8, 16, 32],
             pool: 4,
             keypoints: false,
-            first_keypoints: false,
-            keypoint_gain: 1.0,
             fusion: 512,
             dropout: 0.1,
             action_hidden: vec![128, 128, 64],
             pose_hidden: vec![64, 64],
             learning_rate: 1e-3,
             max_grad_norm: 1.0,
+            pose_weight: 1.0,
             dagger_threshold: 1.0,
             ema_decay: 0.0,
             steps_per_env: 24,
@@ -587,8 +583,8 @@ impl Config {
         if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0 && (0.0..1.0).contains(&b.ema_decay)) {
             bail!("bc: dropout and ema_decay must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
         }
-        if !(b.keypoint_gain.is_finite() && b.keypoint_gain > 0.0) {
-            bail!("bc.keypoint_gain must be finite and > 0, got {}", b.keypoint_gain);
+        if !(b.pose_weight.is_finite() && b.pose_weight >= 0.0) {
+            bail!("bc.pose_weight must be finite and >= 0, got {}", b.pose_weight);
         }
         if [b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches, b.max_iterations, b.log_interval, b.save_interval].contains(&0) {
             bail!("bc: steps_per_env, buffer_steps, epochs, mini_batches, max_iterations, log_interval and save_interval must be at least 1");
@@ -712,16 +708,6 @@ mod tests {
         let mut back = fresh.clone();
         back.bc = BcConfig { steps_per_env: k.steps_per_env, buffer_steps: k.buffer_steps, epochs: k.epochs, mini_batches: k.mini_batches, ..b.clone() };
         assert_eq!(back, keypoints);
-    }
-
-    #[test]
-    fn student_first_keypoints_is_the_fresh_student_with_the_first_convolutions_keypoints() {
-        let load = |name: &str| Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap();
-        let (first, fresh) = (load("student_first_keypoints.toml"), load("student_fresh.toml"));
-        assert!(first.bc.first_keypoints && first.bc.keypoints);
-        let mut back = first.clone();
-        back.bc.first_keypoints = false;
-        assert_eq!(back, fresh);
     }
 
     #[test]

@@ -190,6 +190,7 @@ fn train_bc_rejects_bad_input_with_exit_2_and_writes_nothing() {
     };
     check(train_bc(&bad("mini_batches = 0"), &logs, &[]), "0 mini-batches", "at least 1");
     check(train_bc(&bad("mini_batches = 20"), &logs, &[]), "a buffer smaller than a mini-batch", "fewer than bc.mini_batches");
+    check(train_bc(&bad("pose_weight = -1.0"), &logs, &[]), "a negative pose weight", "bc.pose_weight must be finite and >= 0");
     check(train_bc(&cfg, &logs, &["--save-interval", "0"]), "--save-interval 0", "at least 1");
     // a buffer no machine holds (2 x 10^9 samples of 49 KB) is refused before it is allocated
     let huge = logs.with_extension("huge.toml");

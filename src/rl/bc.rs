@@ -24,20 +24,14 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The CNN applied to each view: (n, 3, H, W) -> (n, features) features: each channel of the last
-/// convolution average-pooled to pool x pool cells and, with [bc] keypoints, also its keypoint; with
-/// [bc] first_keypoints, the keypoints of the first convolution's channels after them.
+/// convolution average-pooled to pool x pool cells and, with [bc] keypoints, also its keypoint.
 #[derive(Module, Debug)]
 pub struct Encoder {
     convs: Vec<Conv2d>,
     norms: Vec<BatchNorm>,
     pool: AdaptiveAvgPool2d,
-    /// Each keypoint channel's inverse softmax temperature, learned: the last convolution's channels
-    /// (with keypoints), then the first's (with first_keypoints). One parameter, so that a checkpoint
-    /// of the last layer's keypoints alone keeps its record.
+    /// With keypoints: each channel's inverse softmax temperature (c), learned.
     keypoint_gain: Option<Param<Tensor<1>>>,
-    /// Whether the first convolution's maps give keypoints too (from the config, not the record).
-    #[module(skip)]
-    first_keypoints: bool,
 }
 
 impl Encoder {
@@ -49,25 +43,18 @@ impl Encoder {
             .map(|(i, c)| Conv2dConfig::new([c[0], c[1]], [3, 3]).with_stride(if i == 0 { [1, 1] } else { [2, 2] }).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(dev))
             .collect();
         let norms = cfg.conv_channels.iter().map(|&c| BatchNormConfig::new(c).init(dev)).collect();
-        let k = Self::keypoint_channels(cfg);
-        let keypoint_gain = (k > 0).then(|| Param::from_tensor(Tensor::ones([k], dev) * cfg.keypoint_gain));
-        Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init(), keypoint_gain, first_keypoints: cfg.first_keypoints }
+        let keypoint_gain = cfg.keypoints.then(|| Param::from_tensor(Tensor::ones([Self::channels(cfg)], dev)));
+        Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init(), keypoint_gain }
     }
 
     fn channels(cfg: &BcConfig) -> usize {
         cfg.conv_channels.last().copied().unwrap_or(3)
     }
 
-    /// Channels that give a keypoint: the last convolution's, the first's, or both.
-    fn keypoint_channels(cfg: &BcConfig) -> usize {
-        let first = cfg.conv_channels.first().copied().unwrap_or(3);
-        let last = if cfg.keypoints { Self::channels(cfg) } else { 0 };
-        last + if cfg.first_keypoints { first } else { 0 }
-    }
-
-    /// Features of one view: channels * pool^2, plus 2 per keypoint channel.
+    /// Features of one view: channels * pool^2, plus 2 per channel with keypoints.
     fn features(cfg: &BcConfig) -> usize {
-        Self::channels(cfg) * cfg.pool * cfg.pool + 2 * Self::keypoint_channels(cfg)
+        let c = Self::channels(cfg);
+        c * cfg.pool * cfg.pool + if cfg.keypoints { 2 * c } else { 0 }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<2> {
@@ -77,22 +64,12 @@ impl Encoder {
             (Some(b), true) => super::conv::conv3x3(x, c.weight.val(), b.val(), c.stride[0]),
             _ => c.forward(x),
         };
-        let mut layers = self.convs.iter().zip(&self.norms);
-        let (c, norm) = layers.next().expect("at least one convolution");
-        let first = norm_relu(norm, conv(c, x));
-        let x = layers.fold(first.clone(), |x, (c, norm)| norm_relu(norm, conv(c, x)));
+        let x = self.convs.iter().zip(&self.norms).fold(x, |x, (c, norm)| norm_relu(norm, conv(c, x)));
         let pooled = self.pool.forward(x.clone()).flatten(1, 3); // (n, channels * pool^2)
-        let Some(gain) = &self.keypoint_gain else { return pooled };
-        let gain = gain.val();
-        let last = gain.dims()[0] - if self.first_keypoints { first.dims()[1] } else { 0 };
-        let mut parts = vec![pooled];
-        if last > 0 {
-            parts.push(keypoints(x, gain.clone().slice(0..last)));
+        match &self.keypoint_gain {
+            Some(gain) => Tensor::cat(vec![pooled, keypoints(x, gain.val())], 1),
+            None => pooled,
         }
-        if self.first_keypoints {
-            parts.push(keypoints(first, gain.slice(last..)));
-        }
-        Tensor::cat(parts, 1)
     }
 }
 
@@ -480,12 +457,12 @@ impl Bc {
         }
     }
 
-    /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + the pose
-    /// loss of each view, the gradients clipped to `max_grad_norm` before the step.
+    /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + pose_weight
+    /// x the pose loss of each view, the gradients clipped to `max_grad_norm` before the step.
     pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> anyhow::Result<BcStats> {
         let t0 = std::time::Instant::now();
         let (action_loss, pose) = self.losses(images, hand, box_pose, teacher);
-        let loss = action_loss.clone() + pose.clone();
+        let loss = action_loss.clone() + pose.clone() * self.cfg.pose_weight;
         let forward_s = match self.profile {
             true => {
                 self.device.sync().map_err(|e| anyhow::anyhow!("the networks' device failed: {e:?}"))?;
@@ -615,22 +592,23 @@ mod tests {
     }
 
     #[test]
-    fn first_keypoints_add_the_first_convolutions_channels_and_their_gains_learn_from_the_start_value() {
-        let dev = Device::flex();
-        let cfg = BcConfig { keypoints: true, first_keypoints: true, keypoint_gain: 4.0, ..BcConfig::default() };
-        // 512 pooled features, 2 x 32 keypoint coordinates of the last convolution, 2 x 8 of the first
-        assert_eq!(Student::new(&cfg, &dev).fusion.weight.dims(), [2 * 592, 512]);
-        for keypoints in [true, false] {
-            let small = BcConfig { keypoints, first_keypoints: true, keypoint_gain: 4.0, conv_channels: vec![3, 5], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ..BcConfig::default() };
-            let mut bc = Bc::new(&small, &dev);
-            let start = vals(bc.model.valid().encoder.keypoint_gain.expect("keypoints").val());
-            assert_eq!(start, vec![4.0; if keypoints { 5 + 3 } else { 3 }]);
-            let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
-            bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
-            // every gain, the first convolution's included, takes a gradient
-            let gain = vals(bc.model.valid().encoder.keypoint_gain.expect("keypoints").val());
-            assert!(gain.iter().all(|g| (g - 4.0).abs() > 1e-6), "keypoints {keypoints}: {gain:?}");
-        }
+    fn pose_weight_scales_the_pose_loss_and_zero_leaves_the_pose_head_untrained() {
+        let dev = Device::flex().autodiff();
+        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+        let (images, hand, box_pose, teacher) = (Tensor::<4>::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6]));
+        // 4 channels pooled to 4 x 4: the pose head reads 64 features of one view
+        let probe = Tensor::<2>::random([3, 64], Distribution::Normal(0.0, 1.0), &dev);
+        let moved = |pose_weight: f32| {
+            let cfg = BcConfig { pose_weight, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() };
+            let mut bc = Bc::new(&cfg, &dev);
+            let before = vals(bc.model.valid().pose.forward(probe.clone().without_autodiff()));
+            bc.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone()).unwrap();
+            let after = vals(bc.model.valid().pose.forward(probe.clone().without_autodiff()));
+            before.iter().zip(&after).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max)
+        };
+        // the action loss alone has no path to the pose head: Adam leaves it where it was
+        assert_eq!(moved(0.0), 0.0);
+        assert!(moved(1.0) > 1e-4);
     }
 
     #[test]

@@ -290,7 +290,7 @@ impl<E: VisionEnv> Distiller<E> {
                     t.scalar("Loss/action_new_far", it, per_step(w.new_error - w.near_error, w.steps - w.near_steps))?;
                 }
                 t.scalar("Train/near_box_fraction", it, w.near_steps / w.steps)?;
-                t.scalar("Loss/total", it, action_loss + pose_loss)?;
+                t.scalar("Loss/total", it, action_loss + cfg.pose_weight * pose_loss)?;
                 t.scalar("Loss/learning_rate", it, cfg.learning_rate as f32)?;
                 t.scalar("Buffer/size", it, filled as f32)?;
                 t.scalar("Perf/collection_time", it, collection as f32)?;
