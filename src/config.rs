@@ -273,6 +273,9 @@ pub struct BcConfig {
     /// Each view's features also carry, per channel of the last convolution, its keypoint: the
     /// expected image position under a softmax over the channel's map (not in the reference).
     pub keypoints: bool,
+    /// The action head also reads the pose head's estimate of the box's pose from each view (14
+    /// floats, detached: the pose loss alone trains the pose head; not in the reference).
+    pub pose_input: bool,
     /// Width of the fusion layer over both views' features (ReLU, then dropout).
     pub fusion: usize,
     pub dropout: f64,
@@ -311,6 +314,7 @@ impl Default for BcConfig {
             conv_channels: vec![8, 16, 32],
             pool: 4,
             keypoints: false,
+            pose_input: false,
             fusion: 512,
             dropout: 0.1,
             action_hidden: vec![128, 128, 64],
@@ -708,6 +712,16 @@ mod tests {
         let mut back = fresh.clone();
         back.bc = BcConfig { steps_per_env: k.steps_per_env, buffer_steps: k.buffer_steps, epochs: k.epochs, mini_batches: k.mini_batches, ..b.clone() };
         assert_eq!(back, keypoints);
+    }
+
+    #[test]
+    fn student_pose_input_is_the_fresh_student_whose_action_head_reads_the_pose_estimates() {
+        let load = |name: &str| Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap();
+        let (pose_input, fresh) = (load("student_pose_input.toml"), load("student_fresh.toml"));
+        assert!(pose_input.bc.pose_input && !fresh.bc.pose_input);
+        let mut back = pose_input.clone();
+        back.bc.pose_input = false;
+        assert_eq!(back, fresh);
     }
 
     #[test]

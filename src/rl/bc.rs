@@ -103,6 +103,9 @@ pub struct Student {
     dropout: Dropout,
     action: Mlp,
     pose: Mlp,
+    /// [bc] pose_input: the action head also reads both views' pose estimates.
+    #[module(skip)]
+    pose_input: bool,
 }
 
 /// What the student says about a batch.
@@ -120,8 +123,9 @@ impl Student {
             encoder: Encoder::new(cfg, dev),
             fusion: LinearConfig::new(2 * features, cfg.fusion).init(dev),
             dropout: DropoutConfig::new(cfg.dropout).init(),
-            action: Mlp::new(cfg.fusion + 7, &cfg.action_hidden, 6, dev),
+            action: Mlp::new(cfg.fusion + 7 + if cfg.pose_input { 14 } else { 0 }, &cfg.action_hidden, 6, dev),
             pose: Mlp::new(features, &cfg.pose_hidden, 7, dev),
+            pose_input: cfg.pose_input,
         }
     }
 
@@ -133,9 +137,15 @@ impl Student {
         let per_view = f.dims()[1];
         let both = f.reshape([n, 2 * per_view]); // (n, left features | right features)
         let fused = self.dropout.forward(super::linear::dense(&self.fusion, both.clone(), true));
-        let action = self.action.forward(Tensor::cat(vec![fused, hand], 1));
         let view = |k: usize| self.pose.forward(both.clone().narrow(1, k * per_view, per_view));
-        StudentOut { action, pose: [view(0), view(1)] }
+        let pose = [view(0), view(1)];
+        // The estimates are detached: the pose head learns from the pose loss alone, and the action
+        // head reads what it says, as the teacher reads the box's pose.
+        let input = match self.pose_input {
+            true => vec![fused, hand, pose[0].clone().detach(), pose[1].clone().detach()],
+            false => vec![fused, hand],
+        };
+        StudentOut { action: self.action.forward(Tensor::cat(input, 1)), pose }
     }
 }
 
@@ -609,6 +619,32 @@ mod tests {
         // the action loss alone has no path to the pose head: Adam leaves it where it was
         assert_eq!(moved(0.0), 0.0);
         assert!(moved(1.0) > 1e-4);
+    }
+
+    #[test]
+    fn with_pose_input_the_action_reads_the_pose_estimates_and_its_loss_leaves_the_pose_head_untrained() {
+        let dev = Device::flex().autodiff();
+        let cfg = BcConfig { pose_input: true, pose_weight: 0.0, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() };
+        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+        let (images, hand) = (Tensor::<4>::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]));
+        let inference = Device::flex();
+        let s = Student::new(&cfg, &inference);
+        assert_eq!(s.action.forward(Tensor::zeros([1, 16 + 7 + 14], &inference)).dims(), [1, 6]);
+        // Another pose head changes the action with pose_input, and leaves it without.
+        for pose_input in [true, false] {
+            let c = BcConfig { pose_input, ..cfg.clone() };
+            let a = Student::new(&c, &inference);
+            let b = Student { pose: Student::new(&c, &inference).pose, ..a.clone() };
+            let act = |s: &Student| vals(s.forward(images.clone().without_autodiff(), hand.clone().without_autodiff()).action);
+            let changed = act(&a).iter().zip(act(&b)).any(|(x, y)| (x - y).abs() > 1e-6);
+            assert_eq!(changed, pose_input);
+        }
+        // The action loss alone (pose_weight 0) does not reach the pose head through its estimates.
+        let mut bc = Bc::new(&cfg, &dev);
+        let probe = Tensor::<2>::random([3, 64], Distribution::Normal(0.0, 1.0), &dev).without_autodiff();
+        let before = vals(bc.model.valid().pose.forward(probe.clone()));
+        bc.update(images, hand, r([4, 7]), r([4, 6])).unwrap();
+        assert_eq!(before, vals(bc.model.valid().pose.forward(probe)));
     }
 
     #[test]
