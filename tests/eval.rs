@@ -113,6 +113,19 @@ fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
     let o = eval(&logs, &["-B", "3", "--seed", "4"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(read_json(&dir.join("eval.json"))["envs"], doc["envs"]);
+    assert_eq!(doc["box_error"].as_f64(), Some(0.0));
+    assert!(envs.iter().all(|e| e.get("box_offset").is_none()));
+    // the teacher shown each box 3 cm off: the same boxes, each offset 3 cm, and the policy acts on it
+    let o = eval(&logs, &["-B", "3", "--seed", "4", "--box-error", "0.03"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let off = read_json(&dir.join("eval.json"));
+    assert_eq!(off["box_error"].as_f64(), Some(0.03));
+    for (e, plain) in off["envs"].as_array().unwrap().iter().zip(envs) {
+        assert_eq!(e["box_start"], plain["box_start"]);
+        let d: Vec<f64> = e["box_offset"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert!((d[0].hypot(d[1]) - 0.03).abs() < 1e-6, "{d:?}");
+        assert_ne!(e["hand_reached"], plain["hand_reached"], "the teacher acts on the box it is shown");
+    }
     // another seed, other boxes
     let o = eval(&logs, &["-B", "3", "--seed", "5"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -129,6 +142,8 @@ fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let ckpt = dir.join("model_1.ckpt");
     let bytes = std::fs::read(&ckpt).unwrap();
     check(eval(&logs, &["-B", "0"]), "0 environments", "at least 1");
+    check(eval(&logs, &["--box-error=-0.01"]), "a negative box error", "not a number >= 0");
+    check(bin().args(["eval", "--stage", "bc", "--box-error", "0.02", "--logs"]).arg(&logs).output().unwrap(), "--box-error for the student", "--stage rl");
     check(eval(&logs, &["--record", "--video-path", "/nonexistent/folder/clip"]), "unwritable video folder", "cannot write into /nonexistent/folder");
     // a checkpoint of another architecture than its saved configuration
     let cfg_text = std::fs::read_to_string(dir.join("config.toml")).unwrap();

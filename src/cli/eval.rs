@@ -38,6 +38,11 @@ pub struct Args {
     /// No window, even where a display exists.
     #[arg(long)]
     pub headless: bool,
+    /// The teacher (--stage rl) observes each box this far (m) from where it is, in the table's
+    /// plane, in a direction drawn per environment from the seed: how much of a perception error,
+    /// such as the student's, the teacher's approach tolerates.
+    #[arg(long, default_value_t = 0.0, value_parser = nonnegative)]
+    pub box_error: f64,
     #[command(flatten)]
     pub pace: Pace,
 }
@@ -78,6 +83,13 @@ pub struct Pace {
     pub speed: f64,
 }
 
+fn nonnegative(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("{s:?} is not a number >= 0")),
+    }
+}
+
 fn positive(s: &str) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
@@ -99,6 +111,8 @@ struct Report {
     script_steps: usize,
     nonfinite_resets: u32,
     wall_time_s: f64,
+    /// --box-error (m): how far the teacher observed each box from where it was.
+    box_error: f64,
     envs: Vec<EnvReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     videos: Option<VideoReport>,
@@ -132,6 +146,9 @@ struct EnvReport {
     /// policy's last step (the two views' estimates averaged).
     #[serde(skip_serializing_if = "Option::is_none")]
     box_seen_error: Option<f32>,
+    /// With --box-error: where the teacher observed the box, from where it was (m, x and y).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    box_offset: Option<[f32; 2]>,
 }
 
 #[derive(Serialize)]
@@ -379,6 +396,8 @@ struct Evaluation {
     /// Control steps done (policy, then scripted).
     k: usize,
     obs: Tensor<2>,
+    /// With --box-error: added to the teacher's observations (n, 14), moving the box it sees.
+    obs_offset: Option<Tensor<2>>,
     /// Every environment after reset, and at the end of each phase so far.
     start: Vec<Snapshot>,
     ends: Vec<Vec<Snapshot>>,
@@ -425,7 +444,11 @@ impl Evaluation {
             r.frame(&self.env, k)?;
         }
         if k < self.policy_steps {
-            let (action, seen) = self.policy.act(&self.env, self.obs.clone(), &self.nn);
+            let obs = match &self.obs_offset {
+                Some(o) => self.obs.clone() + o.clone(),
+                None => self.obs.clone(),
+            };
+            let (action, seen) = self.policy.act(&self.env, obs, &self.nn);
             let gpu = self.env.sim.gpu;
             self.obs = self.env.step(action.to_device(&gpu.device))?.obs.policy()?;
             if k + 1 == self.policy_steps {
@@ -487,7 +510,20 @@ impl crate::viewer::Show for Evaluation {
     }
 }
 
+/// Per environment, the box's offset (m, x and y) at distance `r` in a direction drawn from `seed`.
+fn box_offsets(seed: u32, n: usize, r: f64) -> Vec<[f32; 2]> {
+    (0..n as u32)
+        .map(|i| {
+            let a = std::f32::consts::TAU * crate::cpu::rng::rand01(seed, i, 0xB0E5);
+            [r as f32 * a.cos(), r as f32 * a.sin()]
+        })
+        .collect()
+}
+
 pub fn run(base: &Config, args: &Args) -> Result<()> {
+    if args.box_error > 0.0 && args.stage != Stage::Rl {
+        return Err(input("--box-error moves the box that the teacher observes (--stage rl); the student sees the box in its views".into()));
+    }
     let inp = inputs(base, args.stage, &args.source)?;
     if args.record {
         let prefix = inp.dir.join(&args.video_path);
@@ -521,8 +557,15 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     );
     let recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
     let obs = Tensor::zeros([1, 1], &gpu.device);
+    // The policy's observation is (finger - box, finger quat, box position, box quat): the box seen
+    // at box + d shifts the first by -d and the third by +d.
+    let offsets = (args.box_error > 0.0).then(|| box_offsets(cfg.task.seed, inp.n_env, args.box_error));
+    let obs_offset = offsets.as_ref().map(|d| {
+        let rows: Vec<f32> = d.iter().flat_map(|&[x, y]| [-x, -y, 0.0, 0.0, 0.0, 0.0, 0.0, x, y, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+        Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, 14]), &gpu.device)
+    });
     let bar = super::progress::steps(total, Phase::Policy.name());
-    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
+    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, obs_offset, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
     ev.begin()?;
     match (!args.headless).then(crate::viewer::display) {
         Some(Ok(el)) => {
@@ -567,6 +610,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
                 success,
                 failure,
                 box_seen_error: seen_error.as_ref().map(|e| e[i]),
+                box_offset: offsets.as_ref().map(|d| d[i]),
             }
         })
         .collect();
@@ -590,6 +634,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         script_steps: cfg.eval.script_steps,
         nonfinite_resets: env.nonfinite_count()?,
         wall_time_s: t0.elapsed().as_secs_f64(),
+        box_error: args.box_error,
         envs,
         videos,
         weights,
