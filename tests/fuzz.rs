@@ -242,6 +242,7 @@ fn bad_command_line_values_exit_2_and_write_nothing() {
         (&["train", "--stage", "rl"], "--nn-device", &["", "tpu", "0"]),
         (&["train"], "--stage", &["", "ppo", "0"]),
         (&["eval", "--stage", "rl"], "-B", &counts),
+        (&["eval", "--stage", "rl"], "--box-error", &["-1", "abc", "", "nan", "inf"]),
         (&["soak"], "--envs", &counts),
         (&["soak"], "--steps", &counts),
         (&["soak"], "--action-scale", &["0", "-1", "abc", "", "nan", "inf", "1e39"]),

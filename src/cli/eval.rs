@@ -562,7 +562,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let offsets = (args.box_error > 0.0).then(|| box_offsets(cfg.task.seed, inp.n_env, args.box_error));
     let obs_offset = offsets.as_ref().map(|d| {
         let rows: Vec<f32> = d.iter().flat_map(|&[x, y]| [-x, -y, 0.0, 0.0, 0.0, 0.0, 0.0, x, y, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
-        Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, 14]), &gpu.device)
+        Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, crate::task::gpu::N_OBS]), &gpu.device)
     });
     let bar = super::progress::steps(total, Phase::Policy.name());
     let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, obs_offset, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
