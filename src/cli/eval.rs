@@ -83,18 +83,21 @@ pub struct Pace {
     pub speed: f64,
 }
 
-fn nonnegative(s: &str) -> std::result::Result<f64, String> {
+/// A finite number, > 0 or, with `zero`, >= 0.
+fn number(s: &str, zero: bool) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
-        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
-        _ => Err(format!("{s:?} is not a number >= 0")),
+        Ok(x) if x.is_finite() && (x > 0.0 || zero && x == 0.0) => Ok(x),
+        _ if zero => Err(format!("{s:?} is not a number >= 0")),
+        _ => Err(format!("{s:?} is not a positive number")),
     }
 }
 
+fn nonnegative(s: &str) -> std::result::Result<f64, String> {
+    number(s, true)
+}
+
 fn positive(s: &str) -> std::result::Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        _ => Err(format!("{s:?} is not a positive number")),
-    }
+    number(s, false)
 }
 
 /// eval.json (documented in docs/eval.md; keep it compatible).

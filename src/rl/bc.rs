@@ -601,33 +601,36 @@ mod tests {
         assert!(gain.iter().all(|g| (g - 1.0).abs() > 1e-6), "{gain:?}");
     }
 
-    #[test]
-    fn pose_weight_scales_the_pose_loss_and_zero_leaves_the_pose_head_untrained() {
+    /// A small student without dropout: 4 channels pooled to 4 x 4, so 64 features a view.
+    fn small_student(pose_weight: f32, pose_input: bool) -> BcConfig {
+        BcConfig { pose_weight, pose_input, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() }
+    }
+
+    /// How far (max |change|) one update on random data moves the pose head's outputs on a probe.
+    fn pose_head_moved(cfg: &BcConfig) -> f32 {
         let dev = Device::flex().autodiff();
         let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
-        let (images, hand, box_pose, teacher) = (Tensor::<4>::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6]));
-        // 4 channels pooled to 4 x 4: the pose head reads 64 features of one view
-        let probe = Tensor::<2>::random([3, 64], Distribution::Normal(0.0, 1.0), &dev);
-        let moved = |pose_weight: f32| {
-            let cfg = BcConfig { pose_weight, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() };
-            let mut bc = Bc::new(&cfg, &dev);
-            let before = vals(bc.model.valid().pose.forward(probe.clone().without_autodiff()));
-            bc.update(images.clone(), hand.clone(), box_pose.clone(), teacher.clone()).unwrap();
-            let after = vals(bc.model.valid().pose.forward(probe.clone().without_autodiff()));
-            before.iter().zip(&after).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max)
-        };
+        let mut bc = Bc::new(cfg, &dev);
+        let probe = Tensor::<2>::random([3, 64], Distribution::Normal(0.0, 1.0), &Device::flex());
+        let before = vals(bc.model.valid().pose.forward(probe.clone()));
+        bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
+        let after = vals(bc.model.valid().pose.forward(probe));
+        before.iter().zip(&after).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max)
+    }
+
+    #[test]
+    fn pose_weight_scales_the_pose_loss_and_zero_leaves_the_pose_head_untrained() {
         // the action loss alone has no path to the pose head: Adam leaves it where it was
-        assert_eq!(moved(0.0), 0.0);
-        assert!(moved(1.0) > 1e-4);
+        assert_eq!(pose_head_moved(&small_student(0.0, false)), 0.0);
+        assert!(pose_head_moved(&small_student(1.0, false)) > 1e-4);
     }
 
     #[test]
     fn with_pose_input_the_action_reads_the_pose_estimates_and_its_loss_leaves_the_pose_head_untrained() {
-        let dev = Device::flex().autodiff();
-        let cfg = BcConfig { pose_input: true, pose_weight: 0.0, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() };
-        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
-        let (images, hand) = (Tensor::<4>::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]));
+        let cfg = small_student(0.0, true);
         let inference = Device::flex();
+        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &inference);
+        let (images, hand) = (Tensor::<4>::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &inference), r([4, 7]));
         let s = Student::new(&cfg, &inference);
         assert_eq!(s.action.forward(Tensor::zeros([1, 16 + 7 + 14], &inference)).dims(), [1, 6]);
         // Another pose head changes the action with pose_input, and leaves it without.
@@ -635,16 +638,12 @@ mod tests {
             let c = BcConfig { pose_input, ..cfg.clone() };
             let a = Student::new(&c, &inference);
             let b = Student { pose: Student::new(&c, &inference).pose, ..a.clone() };
-            let act = |s: &Student| vals(s.forward(images.clone().without_autodiff(), hand.clone().without_autodiff()).action);
+            let act = |s: &Student| vals(s.forward(images.clone(), hand.clone()).action);
             let changed = act(&a).iter().zip(act(&b)).any(|(x, y)| (x - y).abs() > 1e-6);
             assert_eq!(changed, pose_input);
         }
         // The action loss alone (pose_weight 0) does not reach the pose head through its estimates.
-        let mut bc = Bc::new(&cfg, &dev);
-        let probe = Tensor::<2>::random([3, 64], Distribution::Normal(0.0, 1.0), &dev).without_autodiff();
-        let before = vals(bc.model.valid().pose.forward(probe.clone()));
-        bc.update(images, hand, r([4, 7]), r([4, 6])).unwrap();
-        assert_eq!(before, vals(bc.model.valid().pose.forward(probe)));
+        assert_eq!(pose_head_moved(&cfg), 0.0);
     }
 
     #[test]
