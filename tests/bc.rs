@@ -125,6 +125,23 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     // a student of one set of weights has no trained weights besides them
     let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--trained-weights", "--logs"]).arg(&logs).output().unwrap();
     rejected(&o, "--trained-weights without a moving average", "holds one set of weights");
+
+    // --teacher: the teacher acts on the box the student sees, on the same boxes
+    let teacher = logs.join("grasp_rl/model_1.ckpt");
+    let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--teacher"]).arg(&teacher).arg("--logs").arg(&logs).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("acts on the box the student sees"), "{}", stderr(&o));
+    let ctl: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
+    assert!(ctl["teacher"].as_str().unwrap().ends_with("model_1.ckpt"), "{}", ctl["teacher"]);
+    assert!(doc.get("teacher").is_none(), "no teacher in the student's own evaluation");
+    for (c, e) in ctl["envs"].as_array().unwrap().iter().zip(doc["envs"].as_array().unwrap()) {
+        assert_eq!(c["box_start"], e["box_start"]);
+        assert_ne!(c["hand_reached"], e["hand_reached"], "another policy acted");
+    }
+    let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--teacher", "/nonexistent/model_1.ckpt", "--logs"]).arg(&logs).output().unwrap();
+    rejected(&o, "a missing teacher", "not found");
+    let o = bin().args(["eval", "--stage", "rl", "-B", "2", "--teacher"]).arg(&teacher).arg("--logs").arg(&logs).output().unwrap();
+    rejected(&o, "--teacher for a teacher", "--stage bc");
 }
 
 /// The box-pose errors eval.json gives for each environment, and which weights acted.

@@ -242,3 +242,28 @@ fn same_seed_same_actions_same_observations_and_another_seed_differs() {
     let (boxes_small, _) = run(1, 8, 1);
     assert_eq!(&boxes1[..8 * 7], &boxes_small[..]);
 }
+
+/// `with_box` gives the observations the task itself computes for the same arm with the box elsewhere.
+#[test]
+fn with_box_gives_the_tasks_observations_of_a_box_moved_elsewhere() {
+    let n = 8;
+    let e = env(n, 3);
+    e.reset_all(false);
+    let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
+    gpu.write(&s.qpos, &random_qpos(m, n, 9));
+    e.task(MODE_STEP);
+    let before = gpu.tensor(&e.obs, [n, N_OBS]).mul_scalar(1.0);
+    let mut rng = Rng(17);
+    let moved: Vec<f32> = (0..n)
+        .flat_map(|_| {
+            let yaw = rng.uniform(-1.0, 1.0);
+            [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), 0.025, 0.0, (0.5 * yaw).cos(), (0.5 * yaw).sin(), 0.0]
+        })
+        .collect();
+    gpu.write(&s.box_pose, &moved);
+    e.task(MODE_STEP);
+    let want = read(&e, &e.obs);
+    let got = grasp_gpu::task::grasp::with_box(before.clone(), Tensor::<2>::from_data(TensorData::new(moved, [n, 7]), &gpu.device)).into_data().try_to_vec::<f32>().unwrap();
+    assert!(max_abs_diff(&got, &want) < 1e-6, "off by {}", max_abs_diff(&got, &want));
+    assert!(max_abs_diff(&before.into_data().try_to_vec::<f32>().unwrap(), &want) > 0.05, "the box moved");
+}

@@ -13,7 +13,7 @@ use crate::rl::bc::Student;
 use crate::rl::env::VecEnv;
 use crate::rl::nets::Mlp;
 use crate::rl::{checkpoint, distill, import};
-use crate::task::grasp::GraspEnv;
+use crate::task::grasp::{GraspEnv, with_box};
 use crate::task::stereo::Cameras;
 use burn::tensor::{Device, Tensor};
 use crate::task::script::{Phase, Script, Snapshot, snapshot};
@@ -43,6 +43,11 @@ pub struct Args {
     /// such as the student's, the teacher's approach tolerates.
     #[arg(long, default_value_t = 0.0, value_parser = nonnegative)]
     pub box_error: f64,
+    /// The student's pose head places the box and this teacher (model_<iter>.ckpt or an rsl_rl .pt)
+    /// acts on it, with the hand's own pose (--stage bc): the student's perception with the
+    /// teacher's control, in place of the student's action head.
+    #[arg(long)]
+    pub teacher: Option<PathBuf>,
     #[command(flatten)]
     pub pace: Pace,
 }
@@ -116,6 +121,9 @@ struct Report {
     wall_time_s: f64,
     /// --box-error (m): how far the teacher observed each box from where it was.
     box_error: f64,
+    /// With --teacher: the teacher that acted on the student's estimate of the box.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    teacher: Option<String>,
     envs: Vec<EnvReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     videos: Option<VideoReport>,
@@ -256,8 +264,43 @@ fn writable(dir: &Path) -> bool {
 /// what its cameras see.
 pub(super) enum Policy {
     Teacher(Mlp),
-    /// The student, its cameras, and which weights act: "average" or "trained" (eval.json's `weights`).
-    Student(Student, Cameras, &'static str),
+    /// The student, its cameras, which weights act: "average" or "trained" (eval.json's `weights`),
+    /// and with --teacher the teacher that acts on the box the student sees.
+    Student(Student, Cameras, &'static str, Option<Control>),
+}
+
+/// --teacher: the teacher's actor, acting on the student's box estimate smoothed over the episode.
+pub(super) struct Control {
+    actor: Mlp,
+    /// The smoothed estimate (n, 7); None before the episode's first step.
+    seen: Option<Tensor<2>>,
+}
+
+/// Each step's estimate enters the smoothed one with weight 1 - SMOOTHING (a time constant of 10
+/// control steps, 0.1 s). On one student (pw30, checkpoint 110, `-B 100 --seed 1`) the teacher
+/// lifted 77 boxes on the raw estimates and 86 on these (88 on the first frame's alone, which
+/// cannot follow a box that moves).
+const SMOOTHING: f32 = 0.9;
+
+impl Control {
+    /// The estimate to act on after this step's `seen` (n, 7): positions and (same-hemisphere)
+    /// quaternions averaged, the quaternion normalised.
+    fn smooth(&mut self, seen: Tensor<2>) -> Tensor<2> {
+        let s = match self.seen.take() {
+            None => seen,
+            Some(prev) => {
+                let avg = prev * SMOOTHING + seen * (1.0 - SMOOTHING);
+                let q = avg.clone().narrow(1, 3, 4);
+                Tensor::cat(vec![avg.narrow(1, 0, 3), q.clone() / q.square().sum_dim(1).sqrt()], 1)
+            }
+        };
+        self.seen = Some(s.clone());
+        s
+    }
+
+    fn restart(&mut self) {
+        self.seen = None;
+    }
 }
 
 impl Policy {
@@ -276,24 +319,46 @@ impl Policy {
                     (true, None) => anyhow::bail!("{}: --trained-weights, but this student holds one set of weights (trained without [bc] ema_decay)", inp.checkpoint.display()),
                 };
                 let student = checkpoint::load_record(&inp.checkpoint, Student::new(&cfg.bc, dev), weights)?;
-                Ok(Policy::Student(student, cams, which))
+                Ok(Policy::Student(student, cams, which, None))
             }
         }
     }
 
     /// The deterministic action (the teacher's mean; the student in inference mode) for the state
     /// `obs` describes; for the student also how far (m) its pose head places the box from where it
-    /// is, (n): the two views' position estimates averaged.
-    pub fn act(&self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> (Tensor<2>, Option<Tensor<1>>) {
+    /// is, (n): the two views' estimate (`StudentOut::box_estimate`).
+    pub fn act(&mut self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> (Tensor<2>, Option<Tensor<1>>) {
         match self {
             Policy::Teacher(actor) => (actor.forward(obs.to_device(dev)), None),
-            Policy::Student(student, cams, _) => {
+            Policy::Student(student, cams, _, control) => {
                 let v = cams.vision(env);
                 let out = student.forward(v.images.to_device(dev), v.hand.to_device(dev));
-                let [left, right] = out.pose.map(|p| p.narrow(1, 0, 3));
-                let off = (left + right) * 0.5 - v.box_pose.to_device(dev).narrow(1, 0, 3);
-                (out.action, Some(off.square().sum_dim(1).sqrt().squeeze_dim::<1>(1)))
+                let seen = out.box_estimate();
+                let off = seen.clone().narrow(1, 0, 3) - v.box_pose.to_device(dev).narrow(1, 0, 3);
+                let action = match control {
+                    Some(c) => {
+                        let seen = c.smooth(seen);
+                        c.actor.forward(with_box(obs.to_device(dev), seen))
+                    }
+                    None => out.action,
+                };
+                (action, Some(off.square().sum_dim(1).sqrt().squeeze_dim::<1>(1)))
             }
+        }
+    }
+
+    /// --teacher: this teacher acts on the box the student sees.
+    fn controlled_by(self, teacher: &Path, base: &Config, logs: &Path, env: &GraspEnv, dev: &Device) -> Result<Self> {
+        let Policy::Student(student, cams, which, _) = self else { anyhow::bail!("--teacher acts on a student's perception (--stage bc)") };
+        let (path, ppo) = super::train::find_teacher(base, Some(teacher), logs)?;
+        let actor = checkpoint::load_teacher(&path, &ppo, env.obs_groups()[0].1, env.num_actions(), dev).map_err(InputError::wrap)?.actor;
+        Ok(Policy::Student(student, cams, which, Some(Control { actor, seen: None })))
+    }
+
+    /// A new episode: nothing seen yet.
+    fn restart(&mut self) {
+        if let Policy::Student(.., Some(c)) = self {
+            c.restart();
         }
     }
 }
@@ -399,8 +464,8 @@ struct Evaluation {
     /// Control steps done (policy, then scripted).
     k: usize,
     obs: Tensor<2>,
-    /// With --box-error: added to the teacher's observations (n, 14), moving the box it sees.
-    obs_offset: Option<Tensor<2>>,
+    /// With --box-error: added to the box pose (n, 7) the teacher observes.
+    box_offset: Option<Tensor<2>>,
     /// Every environment after reset, and at the end of each phase so far.
     start: Vec<Snapshot>,
     ends: Vec<Vec<Snapshot>>,
@@ -415,6 +480,7 @@ impl Evaluation {
     /// Resets every environment and starts at step 0.
     fn begin(&mut self) -> Result<()> {
         self.obs = self.env.reset(false)?.policy()?;
+        self.policy.restart();
         self.start = snapshot(&self.env.sim, &self.env.state, &self.env.opt)?;
         self.ends.clear();
         self.k = 0;
@@ -447,8 +513,8 @@ impl Evaluation {
             r.frame(&self.env, k)?;
         }
         if k < self.policy_steps {
-            let obs = match &self.obs_offset {
-                Some(o) => self.obs.clone() + o.clone(),
+            let obs = match &self.box_offset {
+                Some(d) => with_box(self.obs.clone(), self.obs.clone().narrow(1, 7, 7) + d.clone()),
                 None => self.obs.clone(),
             };
             let (action, seen) = self.policy.act(&self.env, obs, &self.nn);
@@ -527,6 +593,9 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     if args.box_error > 0.0 && args.stage != Stage::Rl {
         return Err(input("--box-error moves the box that the teacher observes (--stage rl); the student sees the box in its views".into()));
     }
+    if args.teacher.is_some() && args.stage != Stage::Bc {
+        return Err(input("--teacher acts on the box that a student sees (--stage bc)".into()));
+    }
     let inp = inputs(base, args.stage, &args.source)?;
     if args.record {
         let prefix = inp.dir.join(&args.video_path);
@@ -540,9 +609,12 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let env = GraspEnv::new(cfg, inp.n_env)?;
     let gpu = env.sim.gpu;
     let (nn, on_cpu) = args.source.nn_device.pick(gpu);
-    let policy = Policy::load(&inp, args.stage, &env, &nn).map_err(InputError::wrap)?;
+    let mut policy = Policy::load(&inp, args.stage, &env, &nn).map_err(InputError::wrap)?;
+    if let Some(t) = &args.teacher {
+        policy = policy.controlled_by(t, cfg, &args.source.logs, &env, &nn)?;
+    }
     let weights = match &policy {
-        Policy::Student(_, _, which) => Some(*which),
+        Policy::Student(_, _, which, _) => Some(*which),
         Policy::Teacher(_) => None,
     };
     std::fs::create_dir_all(&inp.dir).with_context(|| format!("cannot create {}", inp.dir.display()))?;
@@ -550,25 +622,24 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let policy_steps = cfg.task.max_len(cfg.sim.dt) as usize;
     let total = policy_steps + cfg.eval.script_steps;
     eprintln!(
-        "evaluating {} on {} environments (seed {}, box free): {policy_steps} policy steps, then {} scripted; environments on {}, networks on {}",
+        "evaluating {} on {} environments (seed {}, box free): {policy_steps} policy steps, then {} scripted; environments on {}, networks on {}{}",
         inp.checkpoint.display(),
         inp.n_env,
         cfg.task.seed,
         cfg.eval.script_steps,
         gpu.adapter.name,
-        if on_cpu { "the CPU (Burn flex)" } else { "the GPU" }
+        if on_cpu { "the CPU (Burn flex)" } else { "the GPU" },
+        args.teacher.as_ref().map_or(String::new(), |t| format!("; the teacher {} acts on the box the student sees", t.display()))
     );
     let recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
     let obs = Tensor::zeros([1, 1], &gpu.device);
-    // The policy's observation is (finger - box, finger quat, box position, box quat): the box seen
-    // at box + d shifts the first by -d and the third by +d.
     let offsets = (args.box_error > 0.0).then(|| box_offsets(cfg.task.seed, inp.n_env, args.box_error));
-    let obs_offset = offsets.as_ref().map(|d| {
-        let rows: Vec<f32> = d.iter().flat_map(|&[x, y]| [-x, -y, 0.0, 0.0, 0.0, 0.0, 0.0, x, y, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
-        Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, crate::task::gpu::N_OBS]), &gpu.device)
+    let box_offset = offsets.as_ref().map(|d| {
+        let rows: Vec<f32> = d.iter().flat_map(|&[x, y]| [x, y, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+        Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, 7]), &gpu.device)
     });
     let bar = super::progress::steps(total, Phase::Policy.name());
-    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, obs_offset, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
+    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, box_offset, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
     ev.begin()?;
     match (!args.headless).then(crate::viewer::display) {
         Some(Ok(el)) => {
@@ -638,6 +709,7 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         nonfinite_resets: env.nonfinite_count()?,
         wall_time_s: t0.elapsed().as_secs_f64(),
         box_error: args.box_error,
+        teacher: args.teacher.as_ref().map(|t| t.display().to_string()),
         envs,
         videos,
         weights,
@@ -662,4 +734,29 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         eprintln!("warning: {} environments were reset for non-finite state during evaluation", report.nonfinite_resets);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    #[test]
+    fn control_smooths_the_estimates_over_an_episode_and_restarts_with_it() {
+        let dev = Device::flex();
+        let pose = |v: [f32; 7]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 7]), &dev);
+        let close = |t: Tensor<2>, b: &[f32]| {
+            let a = t.into_data().try_to_vec::<f32>().unwrap();
+            assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6), "{a:?} != {b:?}");
+        };
+        let mut c = Control { actor: Mlp::new(14, &[4], 6, &dev), seen: None };
+        let (a, b) = ([0.4, 0.1, 0.03, 0.0, 1.0, 0.0, 0.0], [0.5, 0.0, 0.05, 0.0, 0.0, 1.0, 0.0]);
+        // the first estimate as it is, then 0.9 of the last plus 0.1 of the new, the quaternion of unit length
+        close(c.smooth(pose(a)), &a);
+        let n = 0.82f32.sqrt();
+        close(c.smooth(pose(b)), &[0.41, 0.09, 0.032, 0.0, 0.9 / n, 0.1 / n, 0.0]);
+        // a new episode forgets the last one
+        c.restart();
+        close(c.smooth(pose(b)), &b);
+    }
 }

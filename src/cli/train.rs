@@ -173,7 +173,7 @@ fn on_ctrl_c(stop: Arc<AtomicBool>) -> Result<()> {
 
 /// The teacher to distil and the PPO configuration that sizes it: --teacher, or the newest
 /// model_<iter>.ckpt of logs/<exp>_rl; the config.toml beside it where there is one, else `cfg`'s.
-fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) -> Result<(PathBuf, PpoConfig)> {
+pub(super) fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) -> Result<(PathBuf, PpoConfig)> {
     let input = |m: String| InputError::msg(m);
     let path = match teacher {
         Some(f) if f.is_file() => f.to_path_buf(),

@@ -49,7 +49,7 @@ impl Show for Live {
 
     fn step(&mut self) -> Result<()> {
         let dev = &self.env.sim.gpu.device;
-        let action = match &self.policy {
+        let action = match &mut self.policy {
             Some(p) => p.act(&self.env, self.obs.clone(), &self.nn).0.to_device(dev),
             None => Tensor::zeros([self.env.num_envs(), self.env.num_actions()], dev),
         };

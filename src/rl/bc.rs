@@ -116,6 +116,23 @@ pub struct StudentOut {
     pub pose: [Tensor<2>; 2],
 }
 
+impl StudentOut {
+    /// The box pose (n, 7) the two views agree on: their positions averaged; their quaternions
+    /// normalised, the right one turned to the left's sign (the pose loss ignores the sign), summed
+    /// and normalised, then put in the hemisphere of (0, 1, 0, 0), where every reset's box lies (a
+    /// face-down box turned by at most pi/4 has x = cos(yaw / 2) > 0) and the teacher saw it.
+    pub fn box_estimate(&self) -> Tensor<2> {
+        let unit = |q: Tensor<2>| q.clone() / (q.square().sum_dim(1).sqrt() + 1e-8);
+        // q, or -q where `dot` (n, 1) is negative
+        let signed = |q: Tensor<2>, dot: Tensor<2>| q * (dot.greater_equal_elem(0.0).float() * 2.0 - 1.0);
+        let [l, r] = self.pose.clone();
+        let (ql, qr) = (unit(l.clone().narrow(1, 3, 4)), unit(r.clone().narrow(1, 3, 4)));
+        let q = unit(ql.clone() + signed(qr.clone(), (qr * ql).sum_dim(1)));
+        let q = signed(q.clone(), q.narrow(1, 1, 1));
+        Tensor::cat(vec![(l.narrow(1, 0, 3) + r.narrow(1, 0, 3)) * 0.5, q], 1)
+    }
+}
+
 impl Student {
     pub fn new(cfg: &BcConfig, dev: &Device) -> Self {
         let features = Encoder::features(cfg);
@@ -666,6 +683,20 @@ mod tests {
         let (g_ours, g_burn) = ((ours * probe.clone()).sum().backward(), (burns * probe).sum().backward());
         close(vals(x.grad(&g_ours).unwrap()), vals(x.grad(&g_burn).unwrap()), "the maps' gradient");
         close(vals(gain.grad(&g_ours).unwrap()), vals(gain.grad(&g_burn).unwrap()), "the gains' gradient");
+    }
+
+    #[test]
+    fn the_box_estimate_averages_the_views_and_agrees_on_one_quaternion_sign() {
+        let close = |a: Vec<f32>, b: &[f32]| assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6), "{a:?} != {b:?}");
+        let est = |l: &[f32], r: &[f32]| vals(StudentOut { action: t2(&[0.0; 6], [1, 6]), pose: [t2(l, [1, 7]), t2(r, [1, 7])] }.box_estimate());
+        // the same rotation from both views, of other signs and norms: the positions' mean, that
+        // rotation as a unit quaternion with x >= 0
+        let (c, s) = (0.3f32.cos(), 0.3f32.sin());
+        let want = [0.41, 0.09, 0.04, 0.0, c, s, 0.0];
+        close(est(&[0.4, 0.1, 0.03, 0.0, 2.0 * c, 2.0 * s, 0.0], &[0.42, 0.08, 0.05, 0.0, -0.5 * c, -0.5 * s, 0.0]), &want);
+        close(est(&[0.4, 0.1, 0.03, 0.0, -c, -s, 0.0], &[0.42, 0.08, 0.05, 0.0, -3.0 * c, -3.0 * s, 0.0]), &want);
+        // two rotations about z, 0.6 rad apart, of opposite signs: the one halfway
+        close(est(&[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0, -(0.6f32.cos()), -(0.6f32.sin()), 0.0]), &[0.0, 0.0, 0.0, 0.0, c, s, 0.0]);
     }
 
     #[test]

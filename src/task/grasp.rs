@@ -146,6 +146,13 @@ impl GraspEnv {
     }
 }
 
+/// The teacher's observations (n, 14) of the same state with the box at `box_pose` (n, 7): the
+/// fingers' position (finger - box, plus box) and orientation are kept, the rest follows the box.
+pub fn with_box(obs: Tensor<2>, box_pose: Tensor<2>) -> Tensor<2> {
+    let fingers = obs.clone().narrow(1, 0, 3) + obs.clone().narrow(1, 7, 3);
+    Tensor::cat(vec![fingers - box_pose.clone().narrow(1, 0, 3), obs.narrow(1, 3, 4), box_pose], 1)
+}
+
 /// shaders/grasp_task.wgsl completed with its entry point for `model`: the fingers' poses at qpos,
 /// `advance`, and `observe` with the fingers' poses at the joint positions after it (home where the
 /// environment reset).
