@@ -290,8 +290,7 @@ impl Control {
             None => seen,
             Some(prev) => {
                 let avg = prev * SMOOTHING + seen * (1.0 - SMOOTHING);
-                let q = avg.clone().narrow(1, 3, 4);
-                Tensor::cat(vec![avg.narrow(1, 0, 3), q.clone() / q.square().sum_dim(1).sqrt()], 1)
+                Tensor::cat(vec![avg.clone().narrow(1, 0, 3), crate::rl::bc::unit_rows(avg.narrow(1, 3, 4))], 1)
             }
         };
         self.seen = Some(s.clone());

@@ -122,12 +122,11 @@ impl StudentOut {
     /// and normalised, then put in the hemisphere of (0, 1, 0, 0), where every reset's box lies (a
     /// face-down box turned by at most pi/4 has x = cos(yaw / 2) > 0) and the teacher saw it.
     pub fn box_estimate(&self) -> Tensor<2> {
-        let unit = |q: Tensor<2>| q.clone() / (q.square().sum_dim(1).sqrt() + 1e-8);
         // q, or -q where `dot` (n, 1) is negative
         let signed = |q: Tensor<2>, dot: Tensor<2>| q * (dot.greater_equal_elem(0.0).float() * 2.0 - 1.0);
         let [l, r] = self.pose.clone();
-        let (ql, qr) = (unit(l.clone().narrow(1, 3, 4)), unit(r.clone().narrow(1, 3, 4)));
-        let q = unit(ql.clone() + signed(qr.clone(), (qr * ql).sum_dim(1)));
+        let (ql, qr) = (unit_rows(l.clone().narrow(1, 3, 4)), unit_rows(r.clone().narrow(1, 3, 4)));
+        let q = unit_rows(ql.clone() + signed(qr.clone(), (qr * ql).sum_dim(1)));
         let q = signed(q.clone(), q.narrow(1, 1, 1));
         Tensor::cat(vec![(l.narrow(1, 0, 3) + r.narrow(1, 0, 3)) * 0.5, q], 1)
     }
@@ -368,12 +367,16 @@ fn update_running(norm: &BatchNorm, mean: Tensor<1>, var: Tensor<1>) {
     running(&norm.running_var, var);
 }
 
+/// Each row of `q` (n, k) scaled to unit length (a quaternion per row, whatever its norm).
+pub(crate) fn unit_rows(q: Tensor<2>) -> Tensor<2> {
+    q.clone() / (q.square().sum_dim(1).sqrt() + 1e-8)
+}
+
 /// The pose head's loss: MSE of the position plus mean(1 - |<q_pred, q>|) of the normalised
 /// quaternions (the sign of a quaternion does not matter).
 pub fn pose_loss(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
     let pos = (pred.clone().narrow(1, 0, 3) - target.clone().narrow(1, 0, 3)).square().mean();
-    let q = pred.narrow(1, 3, 4);
-    let q = q.clone() / (q.square().sum_dim(1).sqrt() + 1e-8);
+    let q = unit_rows(pred.narrow(1, 3, 4));
     let dot = (q * target.narrow(1, 3, 4)).sum_dim(1).abs();
     pos + (dot.neg() + 1.0).mean()
 }
