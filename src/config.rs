@@ -273,20 +273,25 @@ pub struct BcConfig {
     /// Each view's features also carry, per channel of the last convolution, its keypoint: the
     /// expected image position under a softmax over the channel's map (not in the reference).
     pub keypoints: bool,
-    /// The action head also reads the pose head's estimate of the box's pose from each view (14
-    /// floats, detached: the pose loss alone trains the pose head; not in the reference).
-    pub pose_input: bool,
     /// Width of the fusion layer over both views' features (ReLU, then dropout).
     pub fusion: usize,
     pub dropout: f64,
-    /// The action head on the fused features plus the 7-float hand pose, and the pose head on one
-    /// view's features (-> box position + quaternion), hidden widths.
+    /// The action head on the fused features plus the 7-float hand pose, and the pose head
+    /// (-> box position + quaternion), hidden widths.
     pub action_hidden: Vec<usize>,
     pub pose_hidden: Vec<usize>,
+    /// true: one pose head on the fused features of both views, where the disparity between them
+    /// carries the box's depth along the cameras' axes; false: the reference's pose head on each
+    /// view's own features (two estimates, two losses).
+    pub stereo_pose: bool,
+    /// true: the pose loss divides each position axis by the spread of the box's placement along it
+    /// and the orientation term by its value at one spread of yaw (`PoseScale`); false: metres and
+    /// the raw quaternion term, the reference's.
+    pub pose_scaled: bool,
     /// Adam's learning rate and the global grad-norm clip (applied before the step).
     pub learning_rate: f64,
     pub max_grad_norm: f32,
-    /// Loss = MSE(action) + pose_weight x (both views' pose losses); 1 is the reference's sum.
+    /// Loss = MSE(action) + pose_weight x (the pose losses); 1 is the reference's sum.
     pub pose_weight: f32,
     /// DAgger fallback: an environment executes the student's action where it is within this
     /// (Euclidean) distance of the teacher's, else the teacher's.
@@ -308,29 +313,32 @@ pub struct BcConfig {
 }
 
 impl Default for BcConfig {
+    /// Where these depart from the reference recipe (configs/reference_recipe.toml), docs/recipe.md
+    /// says why.
     fn default() -> Self {
         Self {
-            num_envs: 10,
+            num_envs: 1000,
             conv_channels: vec![8, 16, 32],
             pool: 4,
-            keypoints: false,
-            pose_input: false,
+            keypoints: true,
             fusion: 512,
             dropout: 0.1,
             action_hidden: vec![128, 128, 64],
             pose_hidden: vec![64, 64],
+            stereo_pose: true,
+            pose_scaled: true,
             learning_rate: 1e-3,
             max_grad_norm: 1.0,
             pose_weight: 1.0,
             dagger_threshold: 1.0,
-            ema_decay: 0.0,
-            steps_per_env: 24,
-            buffer_steps: 1000,
-            epochs: 5,
-            mini_batches: 10,
-            max_iterations: 300,
+            ema_decay: 0.995,
+            steps_per_env: 20,
+            buffer_steps: 20,
+            epochs: 2,
+            mini_batches: 20,
+            max_iterations: 60,
             log_interval: 10,
-            save_interval: 50,
+            save_interval: 5,
         }
     }
 }
@@ -678,50 +686,18 @@ mod tests {
     }
 
     #[test]
-    fn student_100envs_changes_only_the_placements() {
-        let cfg = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_100envs.toml"))).unwrap();
-        let d = Config::default();
-        assert_eq!((cfg.bc.num_envs, cfg.bc.buffer_steps), (100, 100));
-        assert_eq!(cfg.bc.num_envs * cfg.bc.buffer_steps, d.bc.num_envs * d.bc.buffer_steps, "same buffer size");
-        let mut back = cfg.clone();
-        (back.bc.num_envs, back.bc.buffer_steps) = (d.bc.num_envs, d.bc.buffer_steps);
-        assert_eq!(back, d);
-    }
-
-    #[test]
-    fn student_keypoints_changes_only_what_it_says() {
-        let cfg = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_keypoints.toml"))).unwrap();
+    fn the_reference_recipe_is_the_default_but_for_the_students_departures() {
+        let cfg = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/reference_recipe.toml"))).unwrap();
         let b = &cfg.bc;
-        assert_eq!((b.num_envs, b.steps_per_env, b.buffer_steps, b.ema_decay, b.keypoints, b.save_interval), (1000, 10, 10, 0.995, true, 5));
+        // the reference's stage 2 (docs/recipe.md): 10 environments, a FIFO of 1000 steps, 5 epochs of
+        // 10 mini-batches, a pose head a view in metres, the trained weights, no keypoints
+        assert_eq!((b.num_envs, b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches), (10, 24, 1000, 5, 10));
+        assert!(!b.keypoints && !b.stereo_pose && !b.pose_scaled && b.ema_decay == 0.0);
+        assert_eq!((b.max_iterations, b.save_interval), (300, 50));
         let d = Config::default();
-        assert_eq!(b.num_envs * b.buffer_steps, d.bc.num_envs * d.bc.buffer_steps, "same buffer size");
         let mut back = cfg.clone();
-        back.bc = BcConfig { num_envs: d.bc.num_envs, steps_per_env: d.bc.steps_per_env, buffer_steps: d.bc.buffer_steps, ema_decay: 0.0, keypoints: false, save_interval: d.bc.save_interval, ..cfg.bc.clone() };
-        assert_eq!(back, d);
-    }
-
-    #[test]
-    fn student_fresh_is_the_keypoints_student_on_fresher_data() {
-        let load = |name: &str| Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap();
-        let (fresh, keypoints) = (load("student_fresh.toml"), load("student_keypoints.toml"));
-        let b = &fresh.bc;
-        assert_eq!((b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches), (20, 20, 2, 20));
-        // Mini-batches of the same 1000 samples, each sample trained on twice instead of five times.
-        let k = &keypoints.bc;
-        assert_eq!(b.num_envs * b.buffer_steps / b.mini_batches, k.num_envs * k.buffer_steps / k.mini_batches);
-        let mut back = fresh.clone();
-        back.bc = BcConfig { steps_per_env: k.steps_per_env, buffer_steps: k.buffer_steps, epochs: k.epochs, mini_batches: k.mini_batches, ..b.clone() };
-        assert_eq!(back, keypoints);
-    }
-
-    #[test]
-    fn student_pose_input_is_the_fresh_student_whose_action_head_reads_the_pose_estimates() {
-        let load = |name: &str| Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap();
-        let (pose_input, fresh) = (load("student_pose_input.toml"), load("student_fresh.toml"));
-        assert!(pose_input.bc.pose_input && !fresh.bc.pose_input);
-        let mut back = pose_input.clone();
-        back.bc.pose_input = false;
-        assert_eq!(back, fresh);
+        back.bc = d.bc.clone();
+        assert_eq!(back, d, "only [bc] departs");
     }
 
     #[test]

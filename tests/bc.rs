@@ -11,7 +11,7 @@ use std::process::Output;
 
 /// A small teacher and student: 2 environments, 4 steps per iteration into a 6-step buffer, a
 /// 4-channel CNN and narrow heads (the images stay the cameras' 64 x 64).
-const SMALL: &str = "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n\n[bc]\nnum_envs = 2\nsteps_per_env = 4\nbuffer_steps = 6\nepochs = 2\nmini_batches = 2\nconv_channels = [4, 4]\nfusion = 16\naction_hidden = [16]\npose_hidden = [8]\nlog_interval = 2\n";
+const SMALL: &str = "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n\n[bc]\nnum_envs = 2\nsteps_per_env = 4\nbuffer_steps = 6\nepochs = 2\nmini_batches = 2\nconv_channels = [4, 4]\nfusion = 16\naction_hidden = [16]\npose_hidden = [8]\nema_decay = 0.0\nlog_interval = 2\n";
 
 /// Writes the small config into `logs`.toml and trains its teacher for one iteration.
 fn teacher(logs: &Path) -> PathBuf {
@@ -67,7 +67,7 @@ fn distillation_starts_with_the_environments_spread_over_their_episodes() {
     let nn = burn::tensor::Device::flex();
     let teacher = Mlp::new(N_OBS, &[16], 6, &nn);
     let dir = tmp("bc", "spread");
-    let mut d = Distiller::new(env, Bc::new(&cfg.bc, &nn), teacher, dir, gpu.device.clone(), 1).unwrap();
+    let mut d = Distiller::new(env, Bc::new(&cfg, &nn), teacher, dir, gpu.device.clone(), 1).unwrap();
     let mut lines = Vec::new();
     d.spread(&mut |l: &str| lines.push(l.to_string())).unwrap();
     assert!(lines.iter().any(|l| l.contains(&format!("the teacher acted alone for {steps} steps"))), "{lines:?}");
@@ -154,7 +154,7 @@ fn seen_errors(dir: &Path) -> (Vec<f64>, String) {
 fn an_averaged_student_keeps_its_trained_weights_resumes_and_evaluates_either() {
     let logs = tmp("bc", "logs-ema");
     let cfg = teacher(&logs);
-    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap().replace("[bc]\n", "[bc]\nema_decay = 0.9\n")).unwrap();
+    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap().replace("ema_decay = 0.0\n", "ema_decay = 0.9\n")).unwrap();
     let o = train_bc(&cfg, &logs, &["--max-iterations", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let dir = logs.join("grasp_bc");

@@ -133,6 +133,34 @@ fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
 }
 
 #[test]
+fn eval_runs_its_episodes_in_rounds_and_gives_the_rates_interval() {
+    let logs = tmp("eval", "logs-rounds");
+    let dir = trained(&logs);
+    let one = eval(&logs, &["-B", "2", "--seed", "4"]);
+    assert!(one.status.success(), "{}", stderr(&one));
+    let first = read_json(&dir.join("eval.json"));
+    let k = first["successes"].as_u64().unwrap() as usize;
+    let interval: Vec<f64> = first["success_interval"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert_eq!(interval, grasp_gpu::cli::eval::wilson(k, 2).to_vec(), "the interval of {k} of 2");
+    assert!(String::from_utf8_lossy(&one.stdout).contains("95% interval"), "{}", String::from_utf8_lossy(&one.stdout));
+    // 5 episodes on 2 environments: 3 rounds, the last cut to one episode; the first round is the
+    // evaluation above, and each round has new boxes
+    let o = eval(&logs, &["-B", "2", "--seed", "4", "--episodes", "5"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("5 episodes, 3 rounds of 2 environments"), "{}", stderr(&o));
+    let doc = read_json(&dir.join("eval.json"));
+    let envs = doc["envs"].as_array().unwrap();
+    assert_eq!((doc["num_envs"].as_u64(), doc["episodes"].as_u64(), envs.len()), (Some(2), Some(5), 5));
+    assert_eq!(envs[..2], first["envs"].as_array().unwrap()[..]);
+    let starts: std::collections::HashSet<String> = envs.iter().map(|e| e["box_start"].to_string()).collect();
+    assert_eq!(starts.len(), 5, "five placements");
+    let successes = envs.iter().filter(|e| e["success"].as_bool().unwrap()).count();
+    assert_eq!((doc["successes"].as_u64(), doc["success_rate"].as_f64()), (Some(successes as u64), Some(successes as f64 / 5.0)));
+    rejected(&eval(&logs, &["-B", "2", "--episodes", "0"]), "no episodes", "--episodes must be at least 1");
+    rejected(&eval(&logs, &["-B", "2", "--episodes", "3", "--record"]), "--record over rounds", "--record films one round");
+}
+
+#[test]
 fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let logs = tmp("eval", "logs-bad");
     let check = |o: Output, what: &str, says: &str| rejected(&o, what, says);
@@ -234,7 +262,7 @@ fn eval_record_writes_mp4s_that_an_independent_decoder_reads_back() {
     }
     let has_av = Command::new("python3").args(["-c", "import av"]).output().is_ok_and(|o| o.status.success());
     if !has_av {
-        println!("skipped the decoder checks: PyAV is not installed (pip install av; .ci/run installs it)");
+        common::missing("PyAV, the decoder checks' reader", "pip install av");
         return;
     }
     let raw = logs.join("frame.rgb");

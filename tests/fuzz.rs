@@ -191,7 +191,7 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
     let cfg = BcConfig { conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ..BcConfig::default() };
     let image = [6, 64, 64];
     let valid = tmp("checkpoint_3.ckpt");
-    let bc = grasp_gpu::rl::bc::Bc::new(&cfg, &dev);
+    let bc = grasp_gpu::rl::bc::Bc::new(&grasp_gpu::config::Config { bc: cfg.clone(), ..Default::default() }, &dev);
     checkpoint::write(&valid, &distill::Header::new(&cfg, image, 3), bc.model.clone(), &bc.opt, None).unwrap();
     let (path, bytes) = (tmp("checkpoint_4.ckpt"), std::fs::read(&valid).unwrap());
     fuzz("student checkpoint", &bytes, 300, |b| {

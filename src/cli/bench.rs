@@ -39,7 +39,7 @@ pub struct Args {
     /// What to measure.
     #[arg(value_enum)]
     pub what: What,
-    /// Parallel environments (default: 2048; for ppo, ppo.num_envs; for bc, bc.num_envs, 10).
+    /// Parallel environments (default: 2048; for ppo, ppo.num_envs; for bc, bc.num_envs, 1000).
     #[arg(long)]
     pub envs: Option<usize>,
     /// Timed control steps on the GPU (after --warmup untimed ones).
@@ -262,7 +262,7 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let gpu = env.env.sim.gpu;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
     let [ch, h, w] = env.image_shape();
-    let mut student = Bc::new(&cfg.bc, &nn);
+    let mut student = Bc::new(cfg, &nn);
     let b = args.batch;
     let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &nn);
     let images = Tensor::<4>::random([b, ch, h, w], Distribution::Uniform(0.0, 1.0), &nn);

@@ -48,6 +48,10 @@ pub struct Args {
     /// teacher's control, in place of the student's action head.
     #[arg(long)]
     pub teacher: Option<PathBuf>,
+    /// Episodes to evaluate (default: one per environment): rounds of -B environments, each round
+    /// on new boxes (the reset draws each environment's next placement), the last cut to the count.
+    #[arg(long)]
+    pub episodes: Option<usize>,
     #[command(flatten)]
     pub pace: Pace,
 }
@@ -113,8 +117,12 @@ struct Report {
     checkpoint: String,
     seed: u32,
     num_envs: usize,
+    /// Episodes evaluated (envs holds one entry each): rounds of num_envs environments.
+    episodes: usize,
     successes: usize,
     success_rate: f64,
+    /// The success rate's 95% Wilson score interval, [low, high].
+    success_interval: [f64; 2],
     policy_steps: usize,
     script_steps: usize,
     nonfinite_resets: u32,
@@ -551,6 +559,43 @@ impl Evaluation {
     }
 }
 
+impl Evaluation {
+    /// Each environment's episode, once the round is done; `offsets` are its --box-error offsets.
+    fn reports(&self, cfg: &Config, offsets: Option<&[[f32; 2]]>) -> Vec<EnvReport> {
+        let (start, ends) = (&self.start, &self.ends);
+        (0..self.env.state.n_env)
+            .map(|i| {
+                let (s0, pol, lift) = (&start[i], &ends[0][i], &ends[2][i]);
+                let moved = (0..3).map(|k| (pol.box_pose[k] - s0.box_pose[k]).powi(2)).sum::<f32>().sqrt();
+                let turned = turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]);
+                let rise = lift.box_pose[2] - s0.box_pose[2];
+                let success = self.script.lifted(s0.box_pose[2], lift);
+                let straddled = crate::task::script::between([pol.box_pose[0], pol.box_pose[1], pol.box_pose[2]], pol.pads, cfg.eval.success_radius);
+                let failure = match () {
+                    _ if success => None,
+                    _ if moved > 0.01 || turned > 10.0 || !straddled => Some("pose"),
+                    _ if rise < 0.02 => Some("grasp"),
+                    _ => Some("slip"),
+                };
+                let z = |p: usize| ends[p][i].box_pose[2];
+                EnvReport {
+                    box_start: s0.box_pose,
+                    box_height: PhaseHeights { policy: z(0), close: z(1), lift: z(2), carry: z(3), home: z(4) },
+                    box_moved: moved,
+                    box_turned_deg: turned,
+                    keypoint_distance: pol.keypoint_distance,
+                    hand_reached: pol.hand,
+                    lift: rise,
+                    success,
+                    failure,
+                    box_seen_error: self.seen_error.as_ref().map(|e| e[i]),
+                    box_offset: offsets.map(|d| d[i]),
+                }
+            })
+            .collect()
+    }
+}
+
 impl crate::viewer::Show for Evaluation {
     fn env(&self) -> &GraspEnv {
         &self.env
@@ -578,6 +623,16 @@ impl crate::viewer::Show for Evaluation {
     }
 }
 
+/// The 95% Wilson score interval of a success rate, k of n (n > 0): where the true rate lies,
+/// without the normal approximation's overshoot past 0 and 1 at small n or extreme rates.
+pub fn wilson(k: usize, n: usize) -> [f64; 2] {
+    const Z: f64 = 1.959964; // the normal's 97.5% quantile
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let centre = (p + Z * Z / (2.0 * n)) / (1.0 + Z * Z / n);
+    let half = Z / (1.0 + Z * Z / n) * (p * (1.0 - p) / n + Z * Z / (4.0 * n * n)).sqrt();
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
 /// Per environment, the box's offset (m, x and y) at distance `r` in a direction drawn from `seed`.
 fn box_offsets(seed: u32, n: usize, r: f64) -> Vec<[f32; 2]> {
     (0..n as u32)
@@ -596,6 +651,14 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         return Err(input("--teacher acts on the box that a student sees (--stage bc)".into()));
     }
     let inp = inputs(base, args.stage, &args.source)?;
+    let episodes = args.episodes.unwrap_or(inp.n_env);
+    if episodes == 0 {
+        return Err(input("--episodes must be at least 1".into()));
+    }
+    if args.record && episodes > inp.n_env {
+        return Err(input(format!("--record films one round: --episodes {episodes} needs -B {episodes} or more")));
+    }
+    let rounds = episodes.div_ceil(inp.n_env);
     if args.record {
         let prefix = inp.dir.join(&args.video_path);
         let folder = prefix.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
@@ -621,8 +684,9 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let policy_steps = cfg.task.max_len(cfg.sim.dt) as usize;
     let total = policy_steps + cfg.eval.script_steps;
     eprintln!(
-        "evaluating {} on {} environments (seed {}, box free): {policy_steps} policy steps, then {} scripted; environments on {}, networks on {}{}",
+        "evaluating {} on {episodes} episodes, {rounds} round{} of {} environments (seed {}, box free): {policy_steps} policy steps, then {} scripted; environments on {}, networks on {}{}",
         inp.checkpoint.display(),
+        if rounds == 1 { "" } else { "s" },
         inp.n_env,
         cfg.task.seed,
         cfg.eval.script_steps,
@@ -632,12 +696,17 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     );
     let recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
     let obs = Tensor::zeros([1, 1], &gpu.device);
-    let offsets = (args.box_error > 0.0).then(|| box_offsets(cfg.task.seed, inp.n_env, args.box_error));
-    let box_offset = offsets.as_ref().map(|d| {
-        let rows: Vec<f32> = d.iter().flat_map(|&[x, y]| [x, y, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
-        Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, 7]), &gpu.device)
-    });
+    // --box-error: one offset an episode, round r's environments taking r n_env.. (r + 1) n_env
+    let offsets = (args.box_error > 0.0).then(|| box_offsets(cfg.task.seed, rounds * inp.n_env, args.box_error));
+    let round_offsets = |r: usize| offsets.as_ref().map(|d| &d[r * inp.n_env..(r + 1) * inp.n_env]);
+    let offset_tensor = |r: usize| {
+        round_offsets(r).map(|d| {
+            let rows: Vec<f32> = d.iter().flat_map(|&[x, y]| [x, y, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+            Tensor::<2>::from_data(burn::tensor::TensorData::new(rows, [inp.n_env, 7]), &gpu.device)
+        })
+    };
     let bar = super::progress::steps(total, Phase::Policy.name());
+    let box_offset = offset_tensor(0);
     let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, box_offset, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
     ev.begin()?;
     match (!args.headless).then(crate::viewer::display) {
@@ -651,42 +720,25 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         Some(Err(why)) => eprintln!("{why}: evaluating without the viewer (--headless says nothing)"),
         None => {}
     }
-    while ev.k < total {
-        ev.step_once()?;
+    let mut envs = Vec::with_capacity(rounds * inp.n_env);
+    for r in 0..rounds {
+        if r > 0 {
+            ev.box_offset = offset_tensor(r);
+            ev.begin()?;
+        }
+        while ev.k < total {
+            ev.step_once()?;
+        }
+        let round = ev.reports(cfg, round_offsets(r));
+        if rounds > 1 {
+            ev.bar.suspend(|| eprintln!("round {}/{rounds}: lifted {}/{} ({:.1} s)", r + 1, round.iter().filter(|e| e.success).count(), inp.n_env, ev.t0.elapsed().as_secs_f64()));
+        }
+        envs.extend(round);
     }
     ev.bar.finish_and_clear();
+    envs.truncate(episodes);
 
-    let Evaluation { env, script, start, ends, recorder, seen_error, .. } = ev;
-    let envs: Vec<EnvReport> = (0..inp.n_env)
-        .map(|i| {
-            let (s0, pol, lift) = (&start[i], &ends[0][i], &ends[2][i]);
-            let moved = (0..3).map(|k| (pol.box_pose[k] - s0.box_pose[k]).powi(2)).sum::<f32>().sqrt();
-            let turned = turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]);
-            let rise = lift.box_pose[2] - s0.box_pose[2];
-            let success = script.lifted(s0.box_pose[2], lift);
-            let straddled = crate::task::script::between([pol.box_pose[0], pol.box_pose[1], pol.box_pose[2]], pol.pads, cfg.eval.success_radius);
-            let failure = match () {
-                _ if success => None,
-                _ if moved > 0.01 || turned > 10.0 || !straddled => Some("pose"),
-                _ if rise < 0.02 => Some("grasp"),
-                _ => Some("slip"),
-            };
-            let z = |p: usize| ends[p][i].box_pose[2];
-            EnvReport {
-                box_start: s0.box_pose,
-                box_height: PhaseHeights { policy: z(0), close: z(1), lift: z(2), carry: z(3), home: z(4) },
-                box_moved: moved,
-                box_turned_deg: turned,
-                keypoint_distance: pol.keypoint_distance,
-                hand_reached: pol.hand,
-                lift: rise,
-                success,
-                failure,
-                box_seen_error: seen_error.as_ref().map(|e| e[i]),
-                box_offset: offsets.as_ref().map(|d| d[i]),
-            }
-        })
-        .collect();
+    let Evaluation { env, recorder, .. } = ev;
     let successes = envs.iter().filter(|e| e.success).count();
     let mut lifts: Vec<f32> = envs.iter().map(|e| e.lift).collect();
     lifts.sort_by(f32::total_cmp);
@@ -701,8 +753,10 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         checkpoint: inp.checkpoint.display().to_string(),
         seed: cfg.task.seed,
         num_envs: inp.n_env,
+        episodes,
         successes,
-        success_rate: successes as f64 / inp.n_env as f64,
+        success_rate: successes as f64 / episodes as f64,
+        success_interval: wilson(successes, episodes),
         policy_steps,
         script_steps: cfg.eval.script_steps,
         nonfinite_resets: env.nonfinite_count()?,
@@ -717,11 +771,17 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     let tmp = json.with_extension("json.partial");
     std::fs::write(&tmp, serde_json::to_string_pretty(&report)?).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, &json).with_context(|| format!("cannot write {}", json.display()))?;
-    let failures: Vec<String> = report.envs.iter().enumerate().filter_map(|(i, e)| e.failure.map(|f| format!("env {i} {f}"))).collect();
+    // each failure by episode where they are few, else their counts by class
+    let failed: Vec<(usize, &str)> = report.envs.iter().enumerate().filter_map(|(i, e)| e.failure.map(|f| (i, f))).collect();
+    let failures: Vec<String> = match failed.len() {
+        0..=20 => failed.iter().map(|(i, f)| format!("env {i} {f}")).collect(),
+        _ => ["pose", "grasp", "slip"].iter().map(|c| format!("{} {c}", failed.iter().filter(|(_, f)| f == c).count())).collect(),
+    };
     println!(
-        "lifted {successes}/{} boxes ({:.1}%) | lift median {:.3} m, min {:.3} m | {:.1} s{}{} | {}",
-        inp.n_env,
+        "lifted {successes}/{episodes} boxes ({:.1}%, 95% interval {:.1} to {:.1}%) | lift median {:.3} m, min {:.3} m | {:.1} s{}{} | {}",
         100.0 * report.success_rate,
+        100.0 * report.success_interval[0],
+        100.0 * report.success_interval[1],
         median,
         lifts[0],
         report.wall_time_s,
@@ -739,6 +799,21 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
 mod tests {
     use super::*;
     use burn::tensor::TensorData;
+
+    #[test]
+    fn the_wilson_interval_matches_known_values() {
+        // 85 of 100 is 77 to 91%, 90 of 100 83 to 94%; 450 of 500 87.1 to 92.3%; none of 10 at most
+        // 27.75% (the published tables of Wilson's score interval at z = 1.96), all of 10 its mirror
+        let close = |k: usize, n: usize, want: [f64; 2], tol: f64| {
+            let got = wilson(k, n);
+            assert!((got[0] - want[0]).abs() < tol && (got[1] - want[1]).abs() < tol, "{k}/{n}: {got:?}, not {want:?}");
+        };
+        close(85, 100, [0.7672, 0.9069], 1e-4);
+        close(90, 100, [0.8256, 0.9448], 1e-4);
+        close(450, 500, [0.8706, 0.9233], 1e-4);
+        close(0, 10, [0.0, 0.2775], 1e-4);
+        close(10, 10, [0.7225, 1.0], 1e-4);
+    }
 
     #[test]
     fn control_smooths_the_estimates_over_an_episode_and_restarts_with_it() {

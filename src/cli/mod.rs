@@ -1,7 +1,7 @@
 //! Command-line interface: one file per command.
 
 pub mod bench;
-mod eval;
+pub mod eval;
 mod info;
 mod progress;
 mod render;

@@ -23,13 +23,13 @@ pub struct Args {
     /// rl: the PPO teacher on privileged state; bc: the vision student, distilled from the teacher.
     #[arg(long, value_enum)]
     pub stage: Stage,
-    /// Parallel environments (default: ppo.num_envs of the config, 2048; bc: bc.num_envs, 10).
+    /// Parallel environments (default: ppo.num_envs of the config, 2048; bc: bc.num_envs, 1000).
     #[arg(short = 'B', long)]
     pub num_envs: Option<usize>,
-    /// Training iterations (default: ppo.max_iterations or bc.max_iterations, 300).
+    /// Training iterations (default: ppo.max_iterations, 300, or bc.max_iterations, 60).
     #[arg(long)]
     pub max_iterations: Option<usize>,
-    /// Checkpoint every N iterations (default: ppo.save_interval, 100; bc: bc.save_interval, 50).
+    /// Checkpoint every N iterations (default: ppo.save_interval, 100; bc: bc.save_interval, 5).
     #[arg(long)]
     pub save_interval: Option<usize>,
     /// bc: the teacher to distil, our model_<iter>.ckpt or an rsl_rl .pt (default: the newest
@@ -213,7 +213,7 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
         let msg = format!("the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B", b.buffer_steps * b.num_envs, gib(whole), gib(room));
         return Err(InputError::msg(msg));
     }
-    let bc = Bc::new(b, &nn);
+    let bc = Bc::new(&cfg, &nn);
     let mut d = Distiller::new(env, bc, teacher, dir.clone(), gpu.device.clone(), cfg.task.seed as u64)?;
     if args.resume {
         match d.resume().map_err(InputError::wrap)? {

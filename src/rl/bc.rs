@@ -11,7 +11,7 @@
 
 use super::nets::Mlp;
 use super::ppo::{adam, clip_grad_norm};
-use crate::config::BcConfig;
+use crate::config::{BcConfig, Config};
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
@@ -103,32 +103,39 @@ pub struct Student {
     dropout: Dropout,
     action: Mlp,
     pose: Mlp,
-    /// [bc] pose_input: the action head also reads both views' pose estimates.
+    /// [bc] stereo_pose: the pose head reads the fused features, else each view's own.
     #[module(skip)]
-    pose_input: bool,
+    stereo_pose: bool,
 }
 
 /// What the student says about a batch.
 pub struct StudentOut {
     /// (n, 6)
     pub action: Tensor<2>,
-    /// The box pose (n, 7) read from the left and from the right view.
-    pub pose: [Tensor<2>; 2],
+    /// The box pose (n, 7): one estimate from the fused features ([bc] stereo_pose), else one from
+    /// the left and one from the right view.
+    pub pose: Vec<Tensor<2>>,
 }
 
 impl StudentOut {
-    /// The box pose (n, 7) the two views agree on: their positions averaged; their quaternions
-    /// normalised, the right one turned to the left's sign (the pose loss ignores the sign), summed
-    /// and normalised, then put in the hemisphere of (0, 1, 0, 0), where every reset's box lies (a
+    /// The box pose (n, 7) the estimates agree on: their positions averaged; their quaternions
+    /// normalised, each turned to the first's sign (the pose loss ignores the sign), summed and
+    /// normalised, then put in the hemisphere of (0, 1, 0, 0), where every reset's box lies (a
     /// face-down box turned by at most pi/4 has x = cos(yaw / 2) > 0) and the teacher saw it.
     pub fn box_estimate(&self) -> Tensor<2> {
         // q, or -q where `dot` (n, 1) is negative
         let signed = |q: Tensor<2>, dot: Tensor<2>| q * (dot.greater_equal_elem(0.0).float() * 2.0 - 1.0);
-        let [l, r] = self.pose.clone();
-        let (ql, qr) = (unit_rows(l.clone().narrow(1, 3, 4)), unit_rows(r.clone().narrow(1, 3, 4)));
-        let q = unit_rows(ql.clone() + signed(qr.clone(), (qr * ql).sum_dim(1)));
+        let quat = |p: &Tensor<2>| unit_rows(p.clone().narrow(1, 3, 4));
+        let first = quat(&self.pose[0]);
+        let (mut pos, mut q) = (self.pose[0].clone().narrow(1, 0, 3), first.clone());
+        for p in &self.pose[1..] {
+            let qi = quat(p);
+            pos = pos + p.clone().narrow(1, 0, 3);
+            q = q + signed(qi.clone(), (qi * first.clone()).sum_dim(1));
+        }
+        let q = unit_rows(q);
         let q = signed(q.clone(), q.narrow(1, 1, 1));
-        Tensor::cat(vec![(l.narrow(1, 0, 3) + r.narrow(1, 0, 3)) * 0.5, q], 1)
+        Tensor::cat(vec![pos / self.pose.len() as f32, q], 1)
     }
 }
 
@@ -139,9 +146,9 @@ impl Student {
             encoder: Encoder::new(cfg, dev),
             fusion: LinearConfig::new(2 * features, cfg.fusion).init(dev),
             dropout: DropoutConfig::new(cfg.dropout).init(),
-            action: Mlp::new(cfg.fusion + 7 + if cfg.pose_input { 14 } else { 0 }, &cfg.action_hidden, 6, dev),
-            pose: Mlp::new(features, &cfg.pose_hidden, 7, dev),
-            pose_input: cfg.pose_input,
+            action: Mlp::new(cfg.fusion + 7, &cfg.action_hidden, 6, dev),
+            pose: Mlp::new(if cfg.stereo_pose { cfg.fusion } else { features }, &cfg.pose_hidden, 7, dev),
+            stereo_pose: cfg.stereo_pose,
         }
     }
 
@@ -153,15 +160,13 @@ impl Student {
         let per_view = f.dims()[1];
         let both = f.reshape([n, 2 * per_view]); // (n, left features | right features)
         let fused = self.dropout.forward(super::linear::dense(&self.fusion, both.clone(), true));
-        let view = |k: usize| self.pose.forward(both.clone().narrow(1, k * per_view, per_view));
-        let pose = [view(0), view(1)];
-        // The estimates are detached: the pose head learns from the pose loss alone, and the action
-        // head reads what it says, as the teacher reads the box's pose.
-        let input = match self.pose_input {
-            true => vec![fused, hand, pose[0].clone().detach(), pose[1].clone().detach()],
-            false => vec![fused, hand],
+        // The stereo head's loss trains the fused features the action head reads: they must say
+        // where the box is, depth included.
+        let pose = match self.stereo_pose {
+            true => vec![self.pose.forward(fused.clone())],
+            false => (0..2).map(|k| self.pose.forward(both.clone().narrow(1, k * per_view, per_view))).collect(),
         };
-        StudentOut { action: self.action.forward(Tensor::cat(input, 1)), pose }
+        StudentOut { action: self.action.forward(Tensor::cat(vec![fused, hand], 1)), pose }
     }
 }
 
@@ -372,13 +377,46 @@ pub(crate) fn unit_rows(q: Tensor<2>) -> Tensor<2> {
     q.clone() / (q.square().sum_dim(1).sqrt() + 1e-8)
 }
 
-/// The pose head's loss: MSE of the position plus mean(1 - |<q_pred, q>|) of the normalised
-/// quaternions (the sign of a quaternion does not matter).
-pub fn pose_loss(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-    let pos = (pred.clone().narrow(1, 0, 3) - target.clone().narrow(1, 0, 3)).square().mean();
+/// The units of the pose loss's terms: each position axis's error is divided by `pos` (m), the
+/// orientation term 1 - |<q_pred, q>| by `rot`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseScale {
+    pub pos: [f32; 3],
+    pub rot: f32,
+}
+
+impl PoseScale {
+    /// Metres and the raw orientation term: the reference's loss.
+    pub const METRES: Self = Self { pos: [1.0; 3], rot: 1.0 };
+    /// The smallest spread a position axis is scaled by (m), and a yaw (rad): the reset's z is fixed.
+    pub const MIN_POS: f32 = 0.01;
+    pub const MIN_YAW: f32 = 0.01;
+
+    /// [bc] pose_scaled: the spread (standard deviation) of the reset's box placement along each
+    /// axis, (hi - lo) / sqrt(12) of a uniform range, at least `MIN_POS`; and the orientation term
+    /// at a yaw error of one spread of the reset's yaw, 1 - cos(sigma / 2). An error of one spread
+    /// costs 1 on every term, so the loss weighs centimetres where the box lies (the default's x:
+    /// 11.5 cm, 1 cm costing 75 times its square in metres). Otherwise `METRES`.
+    pub fn new(cfg: &crate::config::Config) -> Self {
+        if !cfg.bc.pose_scaled {
+            return Self::METRES;
+        }
+        let t = &cfg.task;
+        let spread = |[lo, hi]: [f32; 2], min: f32| ((hi - lo).abs() / 12f32.sqrt()).max(min);
+        let yaw = spread(t.box_yaw, Self::MIN_YAW);
+        Self { pos: [spread(t.box_x, Self::MIN_POS), spread(t.box_y, Self::MIN_POS), Self::MIN_POS], rot: 1.0 - (yaw / 2.0).cos() }
+    }
+}
+
+/// The pose head's loss: the mean squared position error per axis, in units of `scale.pos`, plus
+/// mean(1 - |<q_pred, q>|) of the normalised quaternions (the sign of a quaternion does not
+/// matter) in units of `scale.rot`.
+pub fn pose_loss(pred: Tensor<2>, target: Tensor<2>, scale: PoseScale) -> Tensor<1> {
+    let unit = Tensor::<2>::from_data(TensorData::new(scale.pos.map(|s| 1.0 / s).to_vec(), [1, 3]), &pred.device());
+    let pos = ((pred.clone().narrow(1, 0, 3) - target.clone().narrow(1, 0, 3)) * unit).square().mean();
     let q = unit_rows(pred.narrow(1, 3, 4));
     let dot = (q * target.narrow(1, 3, 4)).sum_dim(1).abs();
-    pos + (dot.neg() + 1.0).mean()
+    pos + (dot.neg() + 1.0).mean() / scale.rot
 }
 
 /// The DAgger fallback: per environment, the student's action where it is within `threshold` of the
@@ -462,6 +500,7 @@ impl Ema {
 /// The student, its optimizer and, with [bc] ema_decay > 0, the moving average of its weights.
 pub struct Bc {
     pub cfg: BcConfig,
+    pub pose_scale: PoseScale,
     /// On the autodiff variant of `device`: the weights Adam trains.
     pub model: Student,
     pub opt: ModuleOptimizer,
@@ -472,10 +511,12 @@ pub struct Bc {
 }
 
 impl Bc {
-    pub fn new(cfg: &BcConfig, device: &Device) -> Self {
-        let model = Student::new(cfg, &device.clone().autodiff());
-        let ema = (cfg.ema_decay > 0.0).then(|| Ema::new(&model, cfg.ema_decay));
-        Self { cfg: cfg.clone(), model, opt: adam().init(), ema, device: device.clone(), profile: false }
+    /// The student of `cfg.bc`, its pose loss scaled for `cfg.task`'s placements (`PoseScale::new`).
+    pub fn new(cfg: &Config, device: &Device) -> Self {
+        let b = &cfg.bc;
+        let model = Student::new(b, &device.clone().autodiff());
+        let ema = (b.ema_decay > 0.0).then(|| Ema::new(&model, b.ema_decay));
+        Self { cfg: b.clone(), pose_scale: PoseScale::new(cfg), model, opt: adam().init(), ema, device: device.clone(), profile: false }
     }
 
     /// The student that acts and is saved for evaluation (inference mode, on `device`): the moving
@@ -488,7 +529,7 @@ impl Bc {
     }
 
     /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + pose_weight
-    /// x the pose loss of each view, the gradients clipped to `max_grad_norm` before the step.
+    /// x the pose loss of each estimate, the gradients clipped to `max_grad_norm` before the step.
     pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> anyhow::Result<BcStats> {
         let t0 = std::time::Instant::now();
         let (action_loss, pose) = self.losses(images, hand, box_pose, teacher);
@@ -515,8 +556,9 @@ impl Bc {
         let ad = |t: Tensor<2>| t.autodiff();
         let out = self.model.forward(images.autodiff(), ad(hand));
         let action_loss = (out.action - ad(teacher)).square().mean();
-        let [left, right] = out.pose;
-        (action_loss, pose_loss(left, ad(box_pose.clone())) + pose_loss(right, ad(box_pose)))
+        let target = ad(box_pose);
+        let pose = out.pose.into_iter().map(|p| pose_loss(p, target.clone(), self.pose_scale)).reduce(|a, b| a + b).expect("one estimate at least");
+        (action_loss, pose)
     }
 }
 
@@ -583,16 +625,48 @@ mod tests {
         t.into_data().try_to_vec::<f32>().unwrap()
     }
 
+    /// configs/reference_recipe.toml's [bc]: SPEC's student.
+    fn reference() -> BcConfig {
+        Config::from_toml(include_str!("../../configs/reference_recipe.toml")).unwrap().bc
+    }
+
+    /// A `Bc` of the default configuration but for its [bc].
+    fn bc_of(b: &BcConfig, dev: &Device) -> Bc {
+        Bc::new(&Config { bc: b.clone(), ..Config::default() }, dev)
+    }
+
     #[test]
-    fn the_student_has_specs_shapes() {
+    fn the_reference_student_has_specs_shapes() {
         let dev = Device::flex();
-        let s = Student::new(&BcConfig::default(), &dev);
+        let s = Student::new(&reference(), &dev);
         let out = s.forward(Tensor::random([3, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([3, 7], &dev));
-        assert_eq!((out.action.dims(), out.pose[0].dims(), out.pose[1].dims()), ([3, 6], [3, 7], [3, 7]));
+        let dims: Vec<_> = out.pose.iter().map(|p| p.dims()).collect();
+        assert_eq!((out.action.dims(), dims), ([3, 6], vec![[3, 7], [3, 7]]), "an estimate a view");
         // 64 -> 64 -> 32 -> 16 pixels, 32 channels pooled to 4 x 4: 512 features per view, fused from 1024
         assert_eq!(s.fusion.weight.dims(), [1024, 512]);
         assert_eq!(s.pose.hidden(), vec![64, 64]);
+        assert_eq!(s.pose.forward(Tensor::zeros([1, 512], &dev)).dims(), [1, 7], "the pose head reads one view's 512");
         assert_eq!(s.action.hidden(), vec![128, 128, 64]);
+    }
+
+    #[test]
+    fn the_stereo_pose_head_reads_the_fused_features_and_gives_one_estimate() {
+        let dev = Device::flex();
+        let cfg = BcConfig::default();
+        assert!(cfg.stereo_pose && cfg.keypoints);
+        let s = Student::new(&cfg, &dev);
+        let out = s.forward(Tensor::random([3, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([3, 7], &dev));
+        let dims: Vec<_> = out.pose.iter().map(|p| p.dims()).collect();
+        assert_eq!((out.action.dims(), dims), ([3, 6], vec![[3, 7]]));
+        // both views' 576 features fused to 512, which the action head (with the hand's 7) and the pose head read
+        assert_eq!(s.fusion.weight.dims(), [2 * 576, 512]);
+        assert_eq!(s.pose.forward(Tensor::zeros([1, 512], &dev)).dims(), [1, 7]);
+        assert_eq!(s.action.forward(Tensor::zeros([1, 512 + 7], &dev)).dims(), [1, 6]);
+        // one view's estimate is its own box_estimate, its quaternion normalised into x >= 0
+        let est = vals(out.box_estimate());
+        let p = vals(out.pose[0].clone());
+        assert!((0..3).all(|i| (est[i] - p[i]).abs() < 1e-6));
+        assert!(est.chunks(7).all(|r| (r[3..].iter().map(|x| x * x).sum::<f32>() - 1.0).abs() < 1e-5 && r[4] >= 0.0));
     }
 
     #[test]
@@ -606,32 +680,35 @@ mod tests {
         for (got, want) in k.iter().zip([0.5, 0.0, -1.0 / 3.0, 0.0]) {
             assert!((got - want).abs() < 1e-5, "{k:?}");
         }
-        let cfg = BcConfig { keypoints: true, ..BcConfig::default() };
+        let cfg = BcConfig { keypoints: true, ..reference() };
         let s = Student::new(&cfg, &dev);
         // 512 pooled features and 2 x 32 keypoint coordinates per view (the pose head reads one view's)
         assert_eq!(s.fusion.weight.dims(), [2 * 576, 512]);
+        assert_eq!(s.pose.forward(Tensor::zeros([1, 576], &dev)).dims(), [1, 7]);
         let out = s.forward(Tensor::random([2, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([2, 7], &dev));
         assert_eq!(out.action.dims(), [2, 6]);
         // the gains learn: one update moves them off 1
         let small = BcConfig { keypoints: true, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ..BcConfig::default() };
-        let mut bc = Bc::new(&small, &dev);
+        let mut bc = bc_of(&small, &dev);
         let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
         bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
         let gain = vals(bc.model.valid().encoder.keypoint_gain.expect("keypoints").val());
         assert!(gain.iter().all(|g| (g - 1.0).abs() > 1e-6), "{gain:?}");
     }
 
-    /// A small student without dropout: 4 channels pooled to 4 x 4, so 64 features a view.
-    fn small_student(pose_weight: f32, pose_input: bool) -> BcConfig {
-        BcConfig { pose_weight, pose_input, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() }
+    /// A small student without dropout or keypoints: 4 channels pooled to 4 x 4, so 64 features a
+    /// view, fused to 16.
+    fn small_student(pose_weight: f32, stereo_pose: bool) -> BcConfig {
+        BcConfig { pose_weight, stereo_pose, keypoints: false, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() }
     }
 
     /// How far (max |change|) one update on random data moves the pose head's outputs on a probe.
     fn pose_head_moved(cfg: &BcConfig) -> f32 {
         let dev = Device::flex().autodiff();
         let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
-        let mut bc = Bc::new(cfg, &dev);
-        let probe = Tensor::<2>::random([3, 64], Distribution::Normal(0.0, 1.0), &Device::flex());
+        let mut bc = bc_of(cfg, &dev);
+        let width = if cfg.stereo_pose { cfg.fusion } else { 64 };
+        let probe = Tensor::<2>::random([3, width], Distribution::Normal(0.0, 1.0), &Device::flex());
         let before = vals(bc.model.valid().pose.forward(probe.clone()));
         bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
         let after = vals(bc.model.valid().pose.forward(probe));
@@ -641,29 +718,26 @@ mod tests {
     #[test]
     fn pose_weight_scales_the_pose_loss_and_zero_leaves_the_pose_head_untrained() {
         // the action loss alone has no path to the pose head: Adam leaves it where it was
-        assert_eq!(pose_head_moved(&small_student(0.0, false)), 0.0);
-        assert!(pose_head_moved(&small_student(1.0, false)) > 1e-4);
+        for stereo in [false, true] {
+            assert_eq!(pose_head_moved(&small_student(0.0, stereo)), 0.0);
+            assert!(pose_head_moved(&small_student(1.0, stereo)) > 1e-4);
+        }
     }
 
     #[test]
-    fn with_pose_input_the_action_reads_the_pose_estimates_and_its_loss_leaves_the_pose_head_untrained() {
-        let cfg = small_student(0.0, true);
-        let inference = Device::flex();
-        let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &inference);
-        let (images, hand) = (Tensor::<4>::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &inference), r([4, 7]));
-        let s = Student::new(&cfg, &inference);
-        assert_eq!(s.action.forward(Tensor::zeros([1, 16 + 7 + 14], &inference)).dims(), [1, 6]);
-        // Another pose head changes the action with pose_input, and leaves it without.
-        for pose_input in [true, false] {
-            let c = BcConfig { pose_input, ..cfg.clone() };
-            let a = Student::new(&c, &inference);
-            let b = Student { pose: Student::new(&c, &inference).pose, ..a.clone() };
-            let act = |s: &Student| vals(s.forward(images.clone(), hand.clone()).action);
-            let changed = act(&a).iter().zip(act(&b)).any(|(x, y)| (x - y).abs() > 1e-6);
-            assert_eq!(changed, pose_input);
-        }
-        // The action loss alone (pose_weight 0) does not reach the pose head through its estimates.
-        assert_eq!(pose_head_moved(&cfg), 0.0);
+    fn the_stereo_pose_loss_trains_the_fused_features_the_action_head_reads() {
+        // the pose loss's gradient at the fusion layer's weights: there with the stereo head, none
+        // with a pose head a view, which reads the features before the fusion
+        let fusion_grad = |stereo: bool| {
+            let dev = Device::flex().autodiff();
+            let bc = bc_of(&small_student(1.0, stereo), &dev);
+            let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+            let (_, pose) = bc.losses(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6]));
+            let grads = pose.backward();
+            bc.model.fusion.weight.grad(&grads).map_or(0.0, |g| vals(g.abs().max()).into_iter().fold(0f32, f32::max))
+        };
+        assert!(fusion_grad(true) > 1e-6, "the stereo pose loss reaches the fusion layer");
+        assert_eq!(fusion_grad(false), 0.0, "a pose head a view does not");
     }
 
     #[test]
@@ -691,7 +765,7 @@ mod tests {
     #[test]
     fn the_box_estimate_averages_the_views_and_agrees_on_one_quaternion_sign() {
         let close = |a: Vec<f32>, b: &[f32]| assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6), "{a:?} != {b:?}");
-        let est = |l: &[f32], r: &[f32]| vals(StudentOut { action: t2(&[0.0; 6], [1, 6]), pose: [t2(l, [1, 7]), t2(r, [1, 7])] }.box_estimate());
+        let est = |l: &[f32], r: &[f32]| vals(StudentOut { action: t2(&[0.0; 6], [1, 6]), pose: vec![t2(l, [1, 7]), t2(r, [1, 7])] }.box_estimate());
         // the same rotation from both views, of other signs and norms: the positions' mean, that
         // rotation as a unit quaternion with x >= 0
         let (c, s) = (0.3f32.cos(), 0.3f32.sin());
@@ -706,11 +780,33 @@ mod tests {
     fn pose_loss_is_zero_at_the_target_whatever_the_quaternions_sign_or_norm() {
         let target = t2(&[0.4, 0.1, 0.03, 0.0, 1.0, 0.0, 0.0], [1, 7]);
         let flipped = t2(&[0.4, 0.1, 0.03, 0.0, -2.0, 0.0, 0.0], [1, 7]);
-        assert!(vals(pose_loss(flipped, target.clone()))[0].abs() < 1e-6);
+        assert!(vals(pose_loss(flipped, target.clone(), PoseScale::METRES))[0].abs() < 1e-6);
         // 0.1 m off in x and a quarter turn about z: 0.01 / 3 + 1 - cos(pi / 4)
         let off = t2(&[0.5, 0.1, 0.03, 0.0, 0.7071068, 0.7071068, 0.0], [1, 7]);
         let want = 0.01 / 3.0 + 1.0 - std::f32::consts::FRAC_1_SQRT_2;
-        assert!((vals(pose_loss(off, target))[0] - want).abs() < 1e-5);
+        assert!((vals(pose_loss(off, target, PoseScale::METRES))[0] - want).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_pose_scale_is_the_placements_spread_per_axis() {
+        // the default placements: x in [0.2, 0.6], y in [-0.25, 0.25], z fixed, yaw in [-pi/4, pi/4]
+        let s = PoseScale::new(&Config::default());
+        let want_pos = [0.4 / 12f32.sqrt(), 0.5 / 12f32.sqrt(), 0.01]; // 0.11547, 0.14434, the floor
+        let yaw = std::f32::consts::FRAC_PI_2 / 12f32.sqrt(); // 0.45345 rad
+        let want_rot = 1.0 - (yaw / 2.0).cos(); // 0.0255922
+        assert!(s.pos.iter().zip(want_pos).all(|(a, b)| (a - b).abs() < 1e-6) && (s.rot - want_rot).abs() < 1e-6, "{s:?}");
+        assert!((s.pos[0] - 0.115470).abs() < 1e-6 && (s.rot - 0.0255922).abs() < 1e-6);
+        let mut reference = Config::default();
+        reference.bc.pose_scaled = false;
+        assert_eq!(PoseScale::new(&reference), PoseScale::METRES);
+        // 2 cm off in x and 1 cm in y, turned by one spread of yaw: (0.02 / 0.11547)^2 / 3 +
+        // (0.01 / 0.14434)^2 / 3 + 1 = 0.01000 + 0.00160 + 1
+        let target = t2(&[0.4, 0.1, 0.025, 0.0, 1.0, 0.0, 0.0], [1, 7]);
+        let (c, sn) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
+        // (0, 1, 0, 0) turned about world z by yaw: (0, c, s, 0)
+        let off = t2(&[0.42, 0.11, 0.025, 0.0, c, sn, 0.0], [1, 7]);
+        let got = vals(pose_loss(off, target, s))[0];
+        assert!((got - 1.011600).abs() < 1e-4, "{got}");
     }
 
     #[test]
@@ -799,7 +895,7 @@ mod tests {
         let dev = Device::flex();
         dev.seed(5);
         let cfg = BcConfig { conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ema_decay: 0.5, ..BcConfig::default() };
-        let mut bc = Bc::new(&cfg, &dev);
+        let mut bc = bc_of(&cfg, &dev);
         let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
         let mut avg = watched(&bc.model.valid());
         for k in 0..3 {
@@ -819,23 +915,35 @@ mod tests {
 
     #[test]
     fn the_student_learns_a_handful_of_buffered_steps() {
+        // The default's stereo head and scaled pose loss (7 at the start, against an action loss of
+        // 0.3) hold the shared features on the pose first: its action loss falls after ~30 updates.
+        for (name, b) in [("the reference", reference()), ("the default", BcConfig::default())] {
+            learns(name, &b);
+        }
+    }
+
+    fn learns(name: &str, b: &BcConfig) {
         let dev = Device::flex();
         dev.seed(3);
-        let mut bc = Bc::new(&BcConfig::default(), &dev);
-        // two steps of 4 environments, buffered, then learned from
+        let mut bc = bc_of(b, &dev);
+        // two steps of 4 environments, buffered, then learned from; the boxes where resets put them
+        // (the scaled pose loss weighs a metre outside them ten thousand times)
         let mut buf = Buffer::new(100, [6, 64, 64], &dev);
+        let row = |v: [f32; 7]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 7]), &dev);
+        let (lo, span) = (row([0.2, -0.25, 0.025, -1.0, -1.0, -1.0, -1.0]), row([0.4, 0.5, 0.0, 2.0, 2.0, 2.0, 2.0]));
         for _ in 0..2 {
             let r = |shape: [usize; 2], lo: f32| Tensor::<2>::random(shape, Distribution::Uniform(lo as f64, 1.0), &dev);
-            buf.push(Batch { images: Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), hand: r([4, 7], -1.0), box_pose: r([4, 7], -1.0), teacher: r([4, 6], -1.0) });
+            let box_pose = r([4, 7], 0.0) * span.clone() + lo.clone();
+            buf.push(Batch { images: Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), hand: r([4, 7], -1.0), box_pose, teacher: r([4, 6], -1.0) });
         }
         let all = Tensor::from_data(TensorData::new((0..8i64).collect::<Vec<_>>(), [8]), &dev);
-        let losses: Vec<f32> = (0..60)
+        let losses: Vec<f32> = (0..100)
             .map(|_| {
                 let b = buf.batch(all.clone());
                 bc.update(b.images, b.hand, b.box_pose, b.teacher).unwrap().action_loss
             })
             .collect();
-        println!("action loss over 60 updates: {losses:.3?}");
-        assert!(losses[59] < 0.2 * losses[0], "the action loss went from {} to {}", losses[0], losses[59]);
+        println!("{name}: action loss over 100 updates: {losses:.3?}");
+        assert!(losses[99] < 0.2 * losses[0], "{name}: the action loss went from {} to {}", losses[0], losses[99]);
     }
 }

@@ -35,9 +35,9 @@ pub struct Header {
     /// Absent in checkpoints from before [bc] keypoints: without.
     #[serde(default)]
     pub keypoints: bool,
-    /// Absent in checkpoints from before [bc] pose_input: without.
+    /// Absent in checkpoints from before [bc] stereo_pose: a pose head a view.
     #[serde(default)]
-    pub pose_input: bool,
+    pub stereo_pose: bool,
     pub fusion: usize,
     pub action_hidden: Vec<usize>,
     pub pose_hidden: Vec<usize>,
@@ -52,7 +52,7 @@ impl Header {
             conv_channels: cfg.conv_channels.clone(),
             pool: cfg.pool,
             keypoints: cfg.keypoints,
-            pose_input: cfg.pose_input,
+            stereo_pose: cfg.stereo_pose,
             fusion: cfg.fusion,
             action_hidden: cfg.action_hidden.clone(),
             pose_hidden: cfg.pose_hidden.clone(),
@@ -66,10 +66,10 @@ pub fn read(path: &Path, cfg: &BcConfig, image: [usize; 3]) -> Result<Blocks<Hea
     let want = Header::new(cfg, image, b.header.iteration);
     if b.header != want {
         bail!(
-            "{} holds a student for images {:?}, conv {:?}, pool {}, keypoints {}, pose input {}, fusion {}, action head {:?}, pose head {:?}; this configuration asks for images {:?}, conv {:?}, pool {}, keypoints {}, pose input {}, fusion {}, action head {:?}, pose head {:?}",
+            "{} holds a student for images {:?}, conv {:?}, pool {}, keypoints {}, fusion {}, action head {:?}, pose head {:?} (stereo {}); this configuration asks for images {:?}, conv {:?}, pool {}, keypoints {}, fusion {}, action head {:?}, pose head {:?} (stereo {})",
             path.display(),
-            b.header.image, b.header.conv_channels, b.header.pool, b.header.keypoints, b.header.pose_input, b.header.fusion, b.header.action_hidden, b.header.pose_hidden,
-            want.image, want.conv_channels, want.pool, want.keypoints, want.pose_input, want.fusion, want.action_hidden, want.pose_hidden
+            b.header.image, b.header.conv_channels, b.header.pool, b.header.keypoints, b.header.fusion, b.header.action_hidden, b.header.pose_hidden, b.header.stereo_pose,
+            want.image, want.conv_channels, want.pool, want.keypoints, want.fusion, want.action_hidden, want.pose_hidden, want.stereo_pose
         );
     }
     Ok(b)
