@@ -85,6 +85,10 @@ fn main() {
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").unwrap());
     std::fs::create_dir_all(out_dir.join("shaders")).unwrap();
     println!("cargo:rerun-if-changed=shaders");
+    // Two checkouts built in turn into one target folder share this script's output, and cargo
+    // judges it fresh by the files' times alone: scripts/setup.sh names the checkout, so that
+    // switching reruns the script (and rebuilds the crate) instead of keeping the other's shaders.
+    println!("cargo:rerun-if-env-changed=GRASP_GPU_CHECKOUT");
 
     let list = |dir: &Path| {
         let mut v: Vec<PathBuf> = std::fs::read_dir(root.join(dir))
@@ -97,8 +101,11 @@ fn main() {
         v
     };
 
-    let mut layouts = String::from("/// (WGSL struct, size, [(member, offset)]) as naga lays them out.\npub const WGSL_LAYOUTS: &[(&str, u32, &[(&str, u32)])] = &[\n");
-    let mut registry = String::from("/// (stage name, assembled WGSL source) of every stage shader.\npub const SHADERS: &[(&str, &str)] = &[\n");
+    let mut layouts = String::from(
+        "/// (WGSL struct, size, [(member, offset)]) as naga lays them out.\npub const WGSL_LAYOUTS: &[(&str, u32, &[(&str, u32)])] = &[\n",
+    );
+    let mut registry =
+        String::from("/// (stage name, assembled WGSL source) of every stage shader.\npub const SHADERS: &[(&str, &str)] = &[\n");
     let mut seen_structs: Vec<String> = Vec::new();
 
     // Shared files alone first, so an error there is reported once and the layouts come from them.

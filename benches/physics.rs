@@ -5,8 +5,8 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use grasp_gpu::cli::bench::bench_targets;
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
 use grasp_gpu::sim::Sim;
+use grasp_gpu::twin;
 
 fn physics(c: &mut Criterion) {
     let cfg = Config::default();
@@ -34,7 +34,7 @@ fn physics(c: &mut Criterion) {
     let n = 256;
     let (q, ctrl) = inputs(n);
     let m = &sim.model;
-    let mut p = cpu::physics::Physics::new(m, sim.free_box, n);
+    let mut p = twin::physics::Physics::new(m, sim.free_box, n);
     p.qpos = q;
     p.ctrl = ctrl;
     let geoms = m.moving_collision_geoms();

@@ -19,9 +19,20 @@ grasp_gpu_software_bookworm() {
         ! compgen -G "/etc/vulkan/icd.d/nvidia*.json" >/dev/null
 }
 
+# The machine's own Debian archive (its mirror or proxy), read from the sources apt already uses:
+# one-line `deb` entries, then deb822 `URIs:` fields, the security archive left out; Debian's
+# address only where none is configured.
+grasp_gpu_debian_uri() {
+    local uri
+    uri=$(grep -hsE '^deb[[:space:]]' /etc/apt/sources.list /etc/apt/sources.list.d/*.list | grep -v -- '-security' |
+        awk '{ for (i = 2; i <= NF; i++) if ($i ~ /^[a-z+]+:\/\//) { print $i; exit } }' | head -n 1)
+    [ -n "$uri" ] || uri=$(grep -hsiE '^URIs:' /etc/apt/sources.list.d/*.sources | grep -v -- '-security' | awk '{ print $2; exit }')
+    echo "${uri:-http://deb.debian.org/debian}"
+}
+
 grasp_gpu_mesa_from_backports() {
     if ! grep -rqs "bookworm-backports" /etc/apt/sources.list /etc/apt/sources.list.d/; then
-        printf 'Types: deb\nURIs: http://deb.debian.org/debian\nSuites: bookworm-backports\nComponents: main\nSigned-By: /usr/share/keyrings/debian-archive-keyring.gpg\n' |
+        printf 'Types: deb\nURIs: %s\nSuites: bookworm-backports\nComponents: main\nSigned-By: /usr/share/keyrings/debian-archive-keyring.gpg\n' "$(grasp_gpu_debian_uri)" |
             grasp_gpu_apt tee /etc/apt/sources.list.d/grasp-gpu-bookworm-backports.sources >/dev/null
     fi
     grasp_gpu_apt apt-get update -qq && grasp_gpu_apt env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers >/dev/null
@@ -39,5 +50,7 @@ elif [ -z "${GRASP_GPU_KEEP_MESA:-}" ] && grasp_gpu_software_bookworm &&
 fi
 command -v cargo >/dev/null || { echo "grasp-gpu: cargo not found; install Rust (rustup) first" >&2; exit 1; }
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/grasp-gpu/target}"
+# The checkout being built: build.rs reruns when it changes (two clones, one target folder).
+export GRASP_GPU_CHECKOUT="$(pwd -P)"
 # Mesa's WSI complains on headless machines when this is unset; the engine needs no display.
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"

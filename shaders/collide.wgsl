@@ -1,6 +1,6 @@
 // Narrow phase, one thread per environment: the contact points of the box with the ground (when it is
 // free) and of the robot's collision geoms with the box and with the ground, at the input qpos.
-// CPU twin: src/cpu/collide.rs. Dispatcher: src/sim/collide.rs, which writes this stage's `fn main`
+// CPU twin: src/twin/collide.rs. Dispatcher: src/sim/collide.rs, which writes this stage's `fn main`
 // for the model's tree (src/sim/tree.rs says why): the kinematics, begin(), then box_geom() or
 // round_geom() for each geom in the buffer, with the geom's body a literal, and ncon. Solved by
 // solve.wgsl.

@@ -4,7 +4,7 @@
 // MuJoCo's implicitfast velocity: (M + h (damping + kv of unsaturated actuators)) qacc = f,
 // qvel_smooth = qvel + h qacc. The state is not changed: solve.wgsl adds joint limits and contacts
 // to that velocity and steps qpos.
-// CPU twin: src/cpu/dynamics.rs. Dispatcher: src/sim/dynamics.rs, which also writes this stage's
+// CPU twin: src/twin/dynamics.rs. Dispatcher: src/sim/dynamics.rs, which also writes this stage's
 // `fn main` for the model's tree (every body, parent and dof a literal, so that the per-thread values
 // stay in registers: see there) and appends it to this file. What is here is the part that does not
 // depend on the tree: the bindings and the per-body and per-dof formulas it calls.

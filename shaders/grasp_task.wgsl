@@ -2,7 +2,7 @@
 // check, episode counter, keypoint reward (before any reset), done / time_out, reset of done
 // environments (robot home, box at a random pose), then the 14-float privileged observation.
 // With opt.mode = RESET*, only the reset (of every environment) and the observation.
-// CPU twin: src/cpu/grasp_task.rs. Dispatcher: src/task/grasp.rs, which writes this stage's `fn main`
+// CPU twin: src/twin/grasp_task.rs. Dispatcher: src/task/grasp.rs, which writes this stage's `fn main`
 // for the model's tree (src/sim/tree.rs says why): it finds the fingers' poses at qpos, calls
 // advance(), and observe() with the fingers' poses at the joint positions after it.
 //

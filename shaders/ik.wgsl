@@ -1,6 +1,6 @@
 // The per-step action IK: action (hand delta position, delta rotation) -> joint position targets
 // q + dq by one damped-least-squares step; the fingers get the gripper target.
-// CPU twin: src/cpu/ik.rs (ik_step). Dispatcher: src/sim/ik.rs, which writes this stage's `fn main`
+// CPU twin: src/twin/ik.rs (ik_step). Dispatcher: src/sim/ik.rs, which writes this stage's `fn main`
 // for the model's tree (src/sim/tree.rs says why) and appends it to the bindings here.
 //
 // | binding | name   | shape         | meaning                                   | unit    |

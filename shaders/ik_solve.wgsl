@@ -1,7 +1,7 @@
 // The full IK: joint positions that put the hand at a target pose, by damped least squares iterated
 // from the current configuration within the joint limits; converged when the position error is below
 // pos_tol and the rotation error below rot_tol, else flagged after max_iter iterations.
-// CPU twin: src/cpu/ik.rs (ik_solve). Dispatcher: src/sim/ik.rs, which writes this stage's `fn main`
+// CPU twin: src/twin/ik.rs (ik_solve). Dispatcher: src/sim/ik.rs, which writes this stage's `fn main`
 // for the model's tree (src/sim/tree.rs says why) and appends it to what is here.
 //
 // | binding | name      | shape         | meaning                                  | unit     |

@@ -1,6 +1,6 @@
 // World-frame Jacobian of one body's origin (dims.body) with respect to all dofs, linear rows first:
 // J[0..3] = d(xpos)/dq, J[3..6] = angular velocity / dq. One thread per environment.
-// CPU twin: src/cpu/jacobian.rs. Dispatcher: src/sim/jacobian.rs.
+// CPU twin: src/twin/jacobian.rs. Dispatcher: src/sim/jacobian.rs.
 //
 // | binding | name   | shape               | meaning                        | unit      |
 // |---------|--------|---------------------|--------------------------------|-----------|

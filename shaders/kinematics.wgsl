@@ -1,5 +1,5 @@
 // Forward kinematics: world poses of every body from qpos, one thread per environment.
-// CPU twin: src/cpu/kinematics.rs. Dispatcher: src/sim/kinematics.rs.
+// CPU twin: src/twin/kinematics.rs. Dispatcher: src/sim/kinematics.rs.
 //
 // | binding | name   | shape               | meaning                        | unit  |
 // |---------|--------|---------------------|--------------------------------|-------|

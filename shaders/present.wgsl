@@ -1,6 +1,6 @@
 // The viewer's frame: rendered views (planar float RGB) to the window's 8-bit pixels, laid out and
 // scaled as PresentOpt says. One thread per output pixel, striding over the frame when it has more
-// pixels than one dispatch has threads. Dispatcher: src/viewer/present.rs; twin: src/cpu/present.rs.
+// pixels than one dispatch has threads. Dispatcher: src/viewer/present.rs; twin: src/twin/present.rs.
 //
 // | binding | name  | shape                          | meaning                                   | unit |
 // |---------|-------|--------------------------------|-------------------------------------------|------|

@@ -9,7 +9,7 @@
 // threads test each body's bounding sphere (radius: its farthest vertex) against the tile's frustum,
 // and triangles of bodies that cannot show are skipped before they are posed: in a scene view of
 // many environments most of them lie outside most tiles. The culling is conservative, so the image
-// is the same as without it; the twin (src/cpu/raster.rs) draws every triangle. Dispatcher:
+// is the same as without it; the twin (src/twin/raster.rs) draws every triangle. Dispatcher:
 // src/render/mod.rs.
 //
 // | binding | name     | shape                      | meaning                                      | unit    |

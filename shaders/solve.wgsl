@@ -1,6 +1,6 @@
 // Constraint solver and integration, one thread per environment: joint limits and the contacts of
 // collide.wgsl, solved together in joint space over the arm's dofs and the box's 6 (nv + 6 in all),
-// then the step. CPU twin: src/cpu/solve.rs. Dispatcher: src/sim/solve.rs, which writes this
+// then the step. CPU twin: src/twin/solve.rs. Dispatcher: src/sim/solve.rs, which writes this
 // stage's `fn main` for the model's tree and MAX_CON (src/sim/tree.rs says why): every row's J and
 // M^-1 J^T are named scalars there, one set per dof's limit and per contact slot, so the sweeps read
 // them at constant offsets instead of from a scratch buffer. What is here is the part that does not

@@ -248,9 +248,9 @@ impl Default for TaskConfig {
 
 impl TaskConfig {
     /// The box as a rigid body.
-    pub fn free_box(&self) -> crate::model::gpu::FreeBox {
+    pub fn free_box(&self) -> crate::layout::model::FreeBox {
         let volume: f32 = self.box_size.iter().product();
-        crate::model::gpu::FreeBox::solid(self.box_size, self.box_density * volume, self.box_friction, self.box_free)
+        crate::layout::model::FreeBox::solid(self.box_size, self.box_density * volume, self.box_friction, self.box_free)
     }
 
     /// Control steps per episode.
@@ -533,7 +533,9 @@ impl Config {
             match v {
                 toml::Value::Float(x) if !x.is_finite() => Some(format!("{key} = {x}")),
                 toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| non_finite(x, &format!("{key}[{i}]"))),
-                toml::Value::Table(t) => t.iter().find_map(|(k, x)| non_finite(x, &if key.is_empty() { k.clone() } else { format!("{key}.{k}") })),
+                toml::Value::Table(t) => {
+                    t.iter().find_map(|(k, x)| non_finite(x, &if key.is_empty() { k.clone() } else { format!("{key}.{k}") }))
+                }
                 _ => None,
             }
         }
@@ -551,11 +553,16 @@ impl Config {
             bail!("task.episode_length_s must be at least one control step (sim.dt = {})", s.dt);
         }
         let p = &self.ppo;
-        if p.num_envs == 0 || p.max_iterations == 0 || p.steps_per_env == 0 || p.epochs == 0 || p.mini_batches == 0 || p.save_interval == 0 {
+        if p.num_envs == 0 || p.max_iterations == 0 || p.steps_per_env == 0 || p.epochs == 0 || p.mini_batches == 0 || p.save_interval == 0
+        {
             bail!("ppo.num_envs, max_iterations, steps_per_env, epochs, mini_batches and save_interval must be at least 1");
         }
-        if (p.num_envs * p.steps_per_env) % p.mini_batches != 0 {
-            bail!("ppo.num_envs * ppo.steps_per_env ({}) must divide into ppo.mini_batches ({})", p.num_envs * p.steps_per_env, p.mini_batches);
+        if !(p.num_envs * p.steps_per_env).is_multiple_of(p.mini_batches) {
+            bail!(
+                "ppo.num_envs * ppo.steps_per_env ({}) must divide into ppo.mini_batches ({})",
+                p.num_envs * p.steps_per_env,
+                p.mini_batches
+            );
         }
         if p.schedule != "adaptive" && p.schedule != "fixed" {
             bail!("ppo.schedule must be \"adaptive\" or \"fixed\", not {:?}", p.schedule);
@@ -576,7 +583,11 @@ impl Config {
         if !self.task.box_size.iter().all(|&x| x > 0.0 && x.is_finite()) {
             bail!("task.box_size must be three positive extents (m), got {:?}", self.task.box_size);
         }
-        if !(self.task.box_density > 0.0 && self.task.box_density.is_finite() && self.task.box_friction >= 0.0 && self.task.box_friction.is_finite()) {
+        if !(self.task.box_density > 0.0
+            && self.task.box_density.is_finite()
+            && self.task.box_friction >= 0.0
+            && self.task.box_friction.is_finite())
+        {
             bail!("task.box_density must be > 0 and task.box_friction >= 0");
         }
         let r = &self.render;
@@ -584,42 +595,74 @@ impl Config {
         for (i, cam) in r.cameras.iter().enumerate() {
             cam.check(&format!("render.cameras[{i}]"))?;
             if (cam.width, cam.height) != (first.width, first.height) {
-                bail!("render.cameras must all have one size (they share an image tensor): camera {i} is {} x {}, camera 0 {} x {}", cam.width, cam.height, first.width, first.height);
+                bail!(
+                    "render.cameras must all have one size (they share an image tensor): camera {i} is {} x {}, camera 0 {} x {}",
+                    cam.width,
+                    cam.height,
+                    first.width,
+                    first.height
+                );
             }
         }
         r.scene_camera.check("render.scene_camera")?;
         let b = &self.bc;
-        if b.num_envs == 0 || b.conv_channels.is_empty() || b.conv_channels.contains(&0) || b.pool == 0 || b.fusion == 0 || b.action_hidden.contains(&0) || b.pose_hidden.contains(&0) {
-            bail!("bc: num_envs must be at least 1, conv_channels nonempty, and every width (conv_channels, pool, fusion, action_hidden, pose_hidden) at least 1");
+        if b.num_envs == 0
+            || b.conv_channels.is_empty()
+            || b.conv_channels.contains(&0)
+            || b.pool == 0
+            || b.fusion == 0
+            || b.action_hidden.contains(&0)
+            || b.pose_hidden.contains(&0)
+        {
+            bail!(
+                "bc: num_envs must be at least 1, conv_channels nonempty, and every width (conv_channels, pool, fusion, action_hidden, pose_hidden) at least 1"
+            );
         }
-        if !((0.0..1.0).contains(&b.dropout) && b.learning_rate > 0.0 && b.learning_rate.is_finite() && b.max_grad_norm > 0.0 && b.dagger_threshold >= 0.0 && (0.0..1.0).contains(&b.ema_decay)) {
+        if !((0.0..1.0).contains(&b.dropout)
+            && b.learning_rate > 0.0
+            && b.learning_rate.is_finite()
+            && b.max_grad_norm > 0.0
+            && b.dagger_threshold >= 0.0
+            && (0.0..1.0).contains(&b.ema_decay))
+        {
             bail!("bc: dropout and ema_decay must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
         }
         if !(b.pose_weight.is_finite() && b.pose_weight >= 0.0) {
             bail!("bc.pose_weight must be finite and >= 0, got {}", b.pose_weight);
         }
         if [b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches, b.max_iterations, b.log_interval, b.save_interval].contains(&0) {
-            bail!("bc: steps_per_env, buffer_steps, epochs, mini_batches, max_iterations, log_interval and save_interval must be at least 1");
+            bail!(
+                "bc: steps_per_env, buffer_steps, epochs, mini_batches, max_iterations, log_interval and save_interval must be at least 1"
+            );
         }
         let first = b.steps_per_env.min(b.buffer_steps) * b.num_envs;
         if first < b.mini_batches {
-            bail!("bc: the buffer's first iteration holds {first} samples (min(steps_per_env, buffer_steps) x num_envs), fewer than bc.mini_batches ({}): a mini-batch would be empty", b.mini_batches);
+            bail!(
+                "bc: the buffer's first iteration holds {first} samples (min(steps_per_env, buffer_steps) x num_envs), fewer than bc.mini_batches ({}): a mini-batch would be empty",
+                b.mini_batches
+            );
         }
         let e = &self.eval;
-        if e.num_envs == 0 || e.script_steps < 4 || e.script_steps % 4 != 0 || !(1..=64).contains(&e.camera_scale) {
+        if e.num_envs == 0 || e.script_steps < 4 || !e.script_steps.is_multiple_of(4) || !(1..=64).contains(&e.camera_scale) {
             bail!("eval.num_envs must be at least 1, eval.script_steps a positive multiple of 4, eval.camera_scale in 1..=64");
         }
         if !(0.0..=1.0).contains(&e.ramp) {
             bail!("eval.ramp must be in [0, 1], got {}", e.ramp);
         }
-        let finite = [e.lift_height, e.success_height, e.success_radius, e.video_fps].iter().chain(&e.carry_pos).chain(&e.home_pose).all(|x| x.is_finite());
+        let finite = [e.lift_height, e.success_height, e.success_radius, e.video_fps]
+            .iter()
+            .chain(&e.carry_pos)
+            .chain(&e.home_pose)
+            .all(|x| x.is_finite());
         let q = &e.home_pose[3..];
         if !finite || e.success_radius <= 0.0 || e.video_fps <= 0.0 || q.iter().map(|x| x * x).sum::<f32>() < 1e-6 {
-            bail!("eval: lift_height, carry_pos, home_pose and success_height must be finite, success_radius and video_fps > 0, home_pose's quaternion nonzero");
+            bail!(
+                "eval: lift_height, carry_pos, home_pose and success_height must be finite, success_radius and video_fps > 0, home_pose's quaternion nonzero"
+            );
         }
         let l = r.light_dir;
         let ok = |x: f32| x.is_finite();
-        if !(l.iter().all(|&x| ok(x)) && l.iter().any(|&x| x != 0.0)) || !(0.0..=1.0).contains(&r.ambient) {
+        if !(l.iter().all(|&x| ok(x)) && l.iter().any(|&x| x != 0.0) && (0.0..=1.0).contains(&r.ambient)) {
             bail!("render.light_dir must be a finite nonzero direction and render.ambient in [0, 1]");
         }
         if !(r.checker_size > 0.0 && r.far > 0.0 && r.env_spacing >= 0.0 && ok(r.checker_size) && ok(r.far) && ok(r.env_spacing)) {
@@ -679,7 +722,14 @@ mod tests {
 
     #[test]
     fn non_finite_numbers_are_errors() {
-        for (text, key) in [("[sim]\nfriction = nan\n", "sim.friction"), ("[control]\nkp = [1.0, inf]\n", "control.kp[1]"), ("[[render.cameras]]\npos = [0.0, 0.0, -inf]\nlook_at = [1.0, 0.0, 0.0]\nfovy_deg = 60.0\nwidth = 8\nheight = 8\n", "render.cameras[0].pos[2]")] {
+        for (text, key) in [
+            ("[sim]\nfriction = nan\n", "sim.friction"),
+            ("[control]\nkp = [1.0, inf]\n", "control.kp[1]"),
+            (
+                "[[render.cameras]]\npos = [0.0, 0.0, -inf]\nlook_at = [1.0, 0.0, 0.0]\nfovy_deg = 60.0\nwidth = 8\nheight = 8\n",
+                "render.cameras[0].pos[2]",
+            ),
+        ] {
             let err = format!("{:#}", Config::from_toml(text).unwrap_err());
             assert!(err.contains(key) && err.contains("finite"), "{err}");
         }

@@ -1,8 +1,24 @@
 //! grasp-gpu: a GPU engine that teaches a Franka Panda to grasp. WGSL compute shaders step thousands of
 //! environments; Burn, on the same wgpu device, trains the networks from those buffers in place.
 //!
-//! Layering (imports run one way): cli -> task -> render -> sim -> model -> gpu/config, and rl beside them
-//! (task implements rl's environment trait); cpu holds the shaders' twins.
+//! Layering (imports run one way; tests/layering.rs fails on a cycle):
+//!
+//! ```text
+//! cli -> viewer -> task -> render -> sim -> model -> config -> layout
+//!                   |  \-> rl (task implements its environment traits; rl -> config, host)
+//!                   \-> twin (the shaders' plain-Rust twins; the script uses their math) -> model
+//! ```
+//!
+//! gpu (the device, kernels, buffers) sits under sim, render, task and viewer; layout, the Rust
+//! mirrors of every WGSL struct, imports nothing of the crate.
+
+// `!(x > 0.0)` is how the checks refuse NaN along with the values out of range.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// The twins and the written-out stages index several arrays by one body, dof or contact, as the
+// WGSL they mirror does.
+#![allow(clippy::needless_range_loop)]
+// Burn's `slice` takes an array of ranges, one per dimension: one range is a 1-d slice.
+#![allow(clippy::single_range_in_vec_init)]
 
 /// Asserts that a `#[repr(C)]` struct has the size and field offsets naga computes for the WGSL
 /// struct of that name (build.rs extracts them from shaders/shared/).
@@ -20,18 +36,20 @@ macro_rules! assert_wgsl_layout {
 }
 
 #[cfg(test)]
+#[allow(clippy::type_complexity)] // build.rs's table: (struct, size, [(member, offset)])
 mod wgsl_layouts {
     include!(concat!(env!("OUT_DIR"), "/wgsl_layouts.rs"));
 }
 
 pub mod cli;
 pub mod config;
-pub mod cpu;
 pub mod gpu;
 pub mod host;
+pub mod layout;
 pub mod model;
 pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;
+pub mod twin;
 pub mod viewer;

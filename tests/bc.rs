@@ -8,7 +8,6 @@ use common::{bin, rejected, stderr, tmp};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-
 /// A small teacher and student: 2 environments, 4 steps per iteration into a 6-step buffer, a
 /// 4-channel CNN and narrow heads (the images stay the cameras' 64 x 64).
 const SMALL: &str = "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n\n[bc]\nnum_envs = 2\nsteps_per_env = 4\nbuffer_steps = 6\nepochs = 2\nmini_batches = 2\nconv_channels = [4, 4]\nfusion = 16\naction_hidden = [16]\npose_hidden = [8]\nema_decay = 0.0\nlog_interval = 2\n";
@@ -47,8 +46,8 @@ fn scalars(dir: &Path) -> Vec<(String, i64)> {
 /// counter counts the steps its arm has moved since.
 #[test]
 fn distillation_starts_with_the_environments_spread_over_their_episodes() {
+    use grasp_gpu::layout::task::{Episode, N_OBS};
     use grasp_gpu::rl::{bc::Bc, distill::Distiller, env::VecEnv, nets::Mlp};
-    use grasp_gpu::task::gpu::{Episode, N_OBS};
     let mut cfg = grasp_gpu::config::Config::default();
     cfg.bc.buffer_steps = 2;
     let n = 32;
@@ -96,7 +95,20 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
     assert_eq!(ckpts(&dir), vec![2, 3], "every 2 iterations and at the end");
     assert!(dir.join("config.toml").is_file());
     let tags = scalars(&dir);
-    for tag in ["Loss/action", "Loss/pose", "Loss/action_new", "Loss/total", "Loss/learning_rate", "Buffer/size", "Perf/collection_time", "Perf/update_time", "Perf/total_fps", "Perf/resident_mib", "Train/student_action_fraction", "Train/near_box_fraction"] {
+    for tag in [
+        "Loss/action",
+        "Loss/pose",
+        "Loss/action_new",
+        "Loss/total",
+        "Loss/learning_rate",
+        "Buffer/size",
+        "Perf/collection_time",
+        "Perf/update_time",
+        "Perf/total_fps",
+        "Perf/resident_mib",
+        "Train/student_action_fraction",
+        "Train/near_box_fraction",
+    ] {
         let steps: Vec<i64> = tags.iter().filter(|(t, _)| t == tag).map(|(_, s)| *s).collect();
         assert_eq!(steps, vec![1, 2, 3], "{tag}: the first iteration, every log_interval (2), the last");
     }
@@ -138,7 +150,8 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
         assert_eq!(c["box_start"], e["box_start"]);
         assert_ne!(c["hand_reached"], e["hand_reached"], "another policy acted");
     }
-    let o = bin().args(["eval", "--stage", "bc", "-B", "2", "--teacher", "/nonexistent/model_1.ckpt", "--logs"]).arg(&logs).output().unwrap();
+    let o =
+        bin().args(["eval", "--stage", "bc", "-B", "2", "--teacher", "/nonexistent/model_1.ckpt", "--logs"]).arg(&logs).output().unwrap();
     rejected(&o, "a missing teacher", "not found");
     let o = bin().args(["eval", "--stage", "rl", "-B", "2", "--teacher"]).arg(&teacher).arg("--logs").arg(&logs).output().unwrap();
     rejected(&o, "--teacher for a teacher", "--stage bc");
@@ -147,7 +160,10 @@ fn train_bc_distils_checkpoints_resumes_and_evaluates() {
 /// The box-pose errors eval.json gives for each environment, and which weights acted.
 fn seen_errors(dir: &Path) -> (Vec<f64>, String) {
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
-    (doc["envs"].as_array().unwrap().iter().map(|e| e["box_seen_error"].as_f64().unwrap()).collect(), doc["weights"].as_str().unwrap().to_string())
+    (
+        doc["envs"].as_array().unwrap().iter().map(|e| e["box_seen_error"].as_f64().unwrap()).collect(),
+        doc["weights"].as_str().unwrap().to_string(),
+    )
 }
 
 #[test]
@@ -199,7 +215,11 @@ fn train_bc_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let alone = logs.join("alone");
     std::fs::create_dir_all(&alone).unwrap();
     std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/rsl_rl/model_v2.pt"), alone.join("model_v2.pt")).unwrap();
-    check(train_bc(&cfg, &logs, &["--teacher", alone.join("model_v2.pt").to_str().unwrap()]), "teacher of another architecture", "model_v2.pt");
+    check(
+        train_bc(&cfg, &logs, &["--teacher", alone.join("model_v2.pt").to_str().unwrap()]),
+        "teacher of another architecture",
+        "model_v2.pt",
+    );
     let bad = |extra: &str| {
         let p = logs.with_extension("bad.toml");
         std::fs::write(&p, SMALL.replace("[bc]\n", &format!("[bc]\n{extra}\n")).replace("mini_batches = 2\n", "")).unwrap();

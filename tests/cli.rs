@@ -20,7 +20,12 @@ fn our_errors(o: &Output) -> Vec<String> {
 #[test]
 fn trace_of_the_example_writes_every_required_field() {
     let out = tmp("example.json");
-    let o = bin().args(["trace", "--input", "examples/trace_input.json", "--output"]).arg(&out).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();
+    let o = bin()
+        .args(["trace", "--input", "examples/trace_input.json", "--output"])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let envs = doc["envs"].as_array().unwrap();
@@ -54,7 +59,12 @@ fn trace_drops_a_free_box_and_keeps_a_fixed_one() {
     let q = "[0, -0.785, 0, -2.356, 0, 1.571, 0.785, 0.04, 0.04]";
     let ctrl = vec![q; 100].join(", ");
     let env = |extra: &str| format!(r#"{{"qpos": {q}, "box_pos": [0.4, 0.0, 0.2], "box_quat": [1, 0, 0, 0], "ctrl": [{ctrl}]{extra}}}"#);
-    let text = format!(r#"{{"envs": [{}, {}, {}]}}"#, env(""), env(r#", "box_free": true"#), env(r#", "box_free": true, "box_size": [0.1, 0.1, 0.1], "box_mass": 0.5"#));
+    let text = format!(
+        r#"{{"envs": [{}, {}, {}]}}"#,
+        env(""),
+        env(r#", "box_free": true"#),
+        env(r#", "box_free": true, "box_size": [0.1, 0.1, 0.1], "box_mass": 0.5"#)
+    );
     std::fs::write(&input, text).unwrap();
     let o = bin().args(["trace", "--input"]).arg(&input).arg("--output").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -83,7 +93,14 @@ fn bad_trace_input_names_the_field_and_writes_nothing() {
 fn missing_urdf_is_one_clear_line() {
     let cfg = tmp("missing-urdf.toml");
     std::fs::write(&cfg, "[robot]\nurdf = \"/nonexistent/panda.urdf\"\n").unwrap();
-    let o = bin().args(["trace", "-i", "examples/trace_input.json", "-o"]).arg(tmp("x.json")).arg("--config").arg(&cfg).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();
+    let o = bin()
+        .args(["trace", "-i", "examples/trace_input.json", "-o"])
+        .arg(tmp("x.json"))
+        .arg("--config")
+        .arg(&cfg)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let errs = our_errors(&o);
     assert_eq!(errs.len(), 1, "{}", stderr(&o));
@@ -94,7 +111,12 @@ fn missing_urdf_is_one_clear_line() {
 #[test]
 fn no_adapter_exits_2_naming_the_software_driver() {
     // An ICD list that names no driver: the Vulkan loader then offers no adapter at all.
-    let o = bin().arg("info").env("VK_ICD_FILENAMES", "/nonexistent/icd.json").env("VK_DRIVER_FILES", "/nonexistent/icd.json").output().unwrap();
+    let o = bin()
+        .arg("info")
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let errs = our_errors(&o);
     assert_eq!(errs.len(), 1, "{}", stderr(&o));
@@ -133,7 +155,10 @@ fn bench_json_has_the_contract_fields() {
     assert_eq!(v["repeat"].as_u64(), Some(2), "{v}");
     assert!(v["stages_ms"]["dynamics"].as_f64().unwrap() > 0.0, "{v}");
     let v = bench_json("render", "frames_per_s", &[]);
-    assert_eq!((v["frames"].as_u64(), v["width"].as_u64(), v["height"].as_u64(), v["cameras"].as_u64()), (Some(128), Some(64), Some(64), Some(2)));
+    assert_eq!(
+        (v["frames"].as_u64(), v["width"].as_u64(), v["height"].as_u64(), v["cameras"].as_u64()),
+        (Some(128), Some(64), Some(64), Some(2))
+    );
     let v = bench_json("bc", "collect_steps_per_s", &["--batch", "8"]);
     assert!(v["update_ms"].as_f64().unwrap() > 0.0 && v["batch"].as_u64() == Some(8) && v["device"].as_str().is_some(), "{v}");
     assert!(v["forward_ms"].as_f64().unwrap() > 0.0, "{v}");
@@ -141,14 +166,21 @@ fn bench_json_has_the_contract_fields() {
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     // 64 x 24 steps in 4 mini-batches, 5 epochs
-    assert!(v["update_ms"].as_f64().unwrap() > 0.0 && v["batch"].as_u64() == Some(384) && v["updates"].as_u64() == Some(20) && v["device"].as_str().is_some(), "{v}");
+    assert!(
+        v["update_ms"].as_f64().unwrap() > 0.0
+            && v["batch"].as_u64() == Some(384)
+            && v["updates"].as_u64() == Some(20)
+            && v["device"].as_str().is_some(),
+        "{v}"
+    );
 }
 
 #[test]
 fn bench_env_under_a_teacher_names_it_and_refuses_one_of_other_sizes() {
     let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/rsl_rl");
     let pt = data.join("model_v5.pt");
-    let v = bench_json("env", "env_steps_per_s", &["--policy", pt.to_str().unwrap(), "--config", data.join("config.toml").to_str().unwrap()]);
+    let v =
+        bench_json("env", "env_steps_per_s", &["--policy", pt.to_str().unwrap(), "--config", data.join("config.toml").to_str().unwrap()]);
     assert_eq!(v["policy"].as_str(), Some(pt.to_str().unwrap()), "{v}");
     assert!(bench_json("env", "env_steps_per_s", &[])["policy"].is_null());
     // without that config the defaults' sizes apply, which the fixture's actor does not have
@@ -158,9 +190,15 @@ fn bench_env_under_a_teacher_names_it_and_refuses_one_of_other_sizes() {
 
 #[test]
 fn bench_all_prints_one_object_per_benchmark() {
-    let o = bin().args(["bench", "all", "--envs", "8", "--steps", "2", "--warmup", "1", "--batch", "8", "--cpu-seconds", "0.01", "--json"]).output().unwrap();
+    let o = bin()
+        .args(["bench", "all", "--envs", "8", "--steps", "2", "--warmup", "1", "--batch", "8", "--cpu-seconds", "0.01", "--json"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    let names: Vec<String> = String::from_utf8_lossy(&o.stdout).lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["bench"].as_str().unwrap().to_string()).collect();
+    let names: Vec<String> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["bench"].as_str().unwrap().to_string())
+        .collect();
     assert_eq!(names, ["physics", "env", "render", "ppo", "bc"]);
 }
 
@@ -293,7 +331,11 @@ fn ctrl_c_during_training_saves_a_checkpoint() {
     let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
     assert!(child.wait().unwrap().success());
     assert!(rest.iter().any(|l| l.contains("interrupted")), "{rest:?}");
-    let saved = std::fs::read_dir(logs.join("grasp_rl")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with("model_")).count();
+    let saved = std::fs::read_dir(logs.join("grasp_rl"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("model_"))
+        .count();
     assert_eq!(saved, 1, "one checkpoint, at the interrupted iteration");
 }
 
@@ -322,8 +364,17 @@ fn train_with_one_seed_repeats_its_scalars_bit_for_bit() {
     let (a, b, other) = (run("det-a", "7"), run("det-b", "7"), run("det-c", "8"));
     assert!(a.iter().any(|(tag, step, _)| tag == "Loss/value_function" && *step == 3), "{a:?}");
     // and, beside them, the process's resident memory (wall-clock and memory figures: not compared)
-    let events = std::fs::read_dir(tmp("det-a").join("grasp_rl")).unwrap().map(|e| e.unwrap().path()).find(|p| p.to_string_lossy().contains("tfevents")).unwrap();
-    let memory: Vec<f32> = grasp_gpu::rl::tensorboard::read_scalars(&events).unwrap().into_iter().filter(|(t, ..)| t == "Perf/resident_mib").map(|(.., v)| v).collect();
+    let events = std::fs::read_dir(tmp("det-a").join("grasp_rl"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().contains("tfevents"))
+        .unwrap();
+    let memory: Vec<f32> = grasp_gpu::rl::tensorboard::read_scalars(&events)
+        .unwrap()
+        .into_iter()
+        .filter(|(t, ..)| t == "Perf/resident_mib")
+        .map(|(.., v)| v)
+        .collect();
     assert!(memory.len() == 3 && memory.iter().all(|&m| m > 1.0), "{memory:?}");
     assert_eq!(a, b, "the same seed, configuration and device");
     assert_ne!(a, other, "another seed, another run");
@@ -334,7 +385,12 @@ fn more_environments_than_the_device_holds_is_bad_input() {
     // Refused before anything is allocated (they aborted or hung before) or written.
     let work = tmp("huge");
     std::fs::create_dir_all(&work).unwrap();
-    for args in [&["soak", "--envs", "4000000000"][..], &["render", "--envs", "100000000"], &["bench", "env", "--envs", "100000000"], &["train", "--stage", "rl", "-B", "100000000"]] {
+    for args in [
+        &["soak", "--envs", "4000000000"][..],
+        &["render", "--envs", "100000000"],
+        &["bench", "env", "--envs", "100000000"],
+        &["train", "--stage", "rl", "-B", "100000000"],
+    ] {
         let o = bin().args(args).current_dir(&work).output().unwrap();
         common::rejected(&o, &format!("{args:?}"), "environments: ");
     }

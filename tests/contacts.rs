@@ -6,9 +6,9 @@ mod common;
 
 use common::{Rng, down, max_abs_diff, rotation_angle};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
-use grasp_gpu::model::gpu::{CON_BOX, CON_GROUND, Contact, FreeBox, Impulse, MAX_CON, NO_KEY};
+use grasp_gpu::layout::model::{CON_BOX, CON_GROUND, Contact, FreeBox, Impulse, MAX_CON, NO_KEY};
 use grasp_gpu::sim::{Sim, State};
+use grasp_gpu::twin;
 
 fn free_config() -> Config {
     let mut cfg = Config::default();
@@ -39,9 +39,9 @@ fn read(sim: &Sim, s: &State) -> (Vec<f32>, Vec<f32>) {
 fn energy(b: &FreeBox, g: f32, pose: &[f32], vel: &[f32]) -> f64 {
     let q = [pose[3], pose[4], pose[5], pose[6]];
     let w = [vel[3], vel[4], vel[5]];
-    let iw = cpu::solve::inertia_mul(q, b.inertia, w);
+    let iw = twin::solve::inertia_mul(q, b.inertia, w);
     let v2: f32 = vel[..3].iter().map(|x| x * x).sum();
-    (0.5 * b.mass * v2 + 0.5 * cpu::math::dot(w, iw) + b.mass * g * pose[2]) as f64
+    (0.5 * b.mass * v2 + 0.5 * twin::math::dot(w, iw) + b.mass * g * pose[2]) as f64
 }
 
 const Q_DOWN: [f32; 4] = [0.0, 1.0, 0.0, 0.0];
@@ -49,15 +49,15 @@ const Q_DOWN: [f32; 4] = [0.0, 1.0, 0.0, 0.0];
 /// Random states where everything touches something: arms anywhere in their ranges (some links on
 /// or in the ground) with a box at the midpoint of the fingers, shifted by up to 2 cm and turned at
 /// random, or resting on or in the ground under the hand; every 4th box fixed.
-fn touching(sim: &Sim, n: usize, seed: u64) -> cpu::physics::Physics {
+fn touching(sim: &Sim, n: usize, seed: u64) -> twin::physics::Physics {
     let m = &sim.model;
     let mut rng = Rng(seed);
-    let mut p = cpu::physics::Physics::new(m, sim.free_box, n);
+    let mut p = twin::physics::Physics::new(m, sim.free_box, n);
     p.qpos = common::random_qpos(m, n, seed);
     p.qvel = (0..n * m.nv).map(|_| rng.uniform(-1.0, 1.0)).collect();
     p.ctrl = p.qpos.iter().map(|q| q + rng.uniform(-0.2, 0.2)).collect();
     let (mut xpos, mut xquat) = (vec![0.0; n * m.n_body() * 3], vec![0.0; n * m.n_body() * 4]);
-    cpu::kinematics::kinematics(&m.bodies, m.nq, &p.qpos, &mut xpos, &mut xquat);
+    twin::kinematics::kinematics(&m.bodies, m.nq, &p.qpos, &mut xpos, &mut xquat);
     for i in 0..n {
         let f = |b: usize, k: usize| xpos[(i * m.n_body() + b) * 3 + k];
         let mid: Vec<f32> = (0..3).map(|k| 0.5 * (f(m.left_finger, k) + f(m.right_finger, k)) + rng.uniform(-0.02, 0.02)).collect();
@@ -72,7 +72,7 @@ fn touching(sim: &Sim, n: usize, seed: u64) -> cpu::physics::Physics {
     p
 }
 
-fn upload(sim: &Sim, p: &cpu::physics::Physics) -> State {
+fn upload(sim: &Sim, p: &twin::physics::Physics) -> State {
     let s = sim.state(p.boxes.len()).unwrap();
     s.set_qpos(sim.gpu, &p.qpos);
     s.set_qvel(sim.gpu, &p.qvel);
@@ -96,7 +96,7 @@ fn narrow_phase_matches_cpu_twin() {
     let gc: Vec<Contact> = sim.gpu.read(&s.contacts).unwrap();
     let gn: Vec<u32> = sim.gpu.read(&s.ncon).unwrap();
     let geoms = sim.model.moving_collision_geoms();
-    cpu::collide::collide(&sim.model.bodies, &geoms, &sim.opt, sim.model.nq, &p.qpos, &p.boxes, &p.box_pose, &mut p.contacts, &mut p.ncon);
+    twin::collide::collide(&sim.model.bodies, &geoms, &sim.opt, sim.model.nq, &p.qpos, &p.boxes, &p.box_pose, &mut p.contacts, &mut p.ncon);
     // Same f32 formulas: the contact sets are equal and the numbers agree to rounding.
     assert_eq!(gn, p.ncon, "contact counts");
     let (mut worst, mut kinds) = (0f32, [0usize; 3]);
@@ -105,9 +105,13 @@ fn narrow_phase_matches_cpu_twin() {
             let (g, c) = (&gc[i * MAX_CON + k], &p.contacts[i * MAX_CON + k]);
             assert_eq!((g.body_a, g.body_b), (c.body_a, c.body_b), "env {i} contact {k}");
             worst = worst.max(max_abs_diff(&g.pos, &c.pos)).max(max_abs_diff(&g.normal, &c.normal));
-            let n3 = cpu::math::dot([g.normal[0], g.normal[1], g.normal[2]], [g.normal[0], g.normal[1], g.normal[2]]);
+            let n3 = twin::math::dot([g.normal[0], g.normal[1], g.normal[2]], [g.normal[0], g.normal[1], g.normal[2]]);
             assert!((n3 - 1.0).abs() < 1e-5 && g.pos[3] < 0.002, "env {i} contact {k}: {g:?}");
-            kinds[match (g.body_a, g.body_b) { (CON_GROUND, CON_BOX) => 0, (CON_BOX, _) => 1, _ => 2 }] += 1;
+            kinds[match (g.body_a, g.body_b) {
+                (CON_GROUND, CON_BOX) => 0,
+                (CON_BOX, _) => 1,
+                _ => 2,
+            }] += 1;
         }
     }
     println!("{n} envs: {} contacts (box-ground, arm-box, arm-ground: {kinds:?}); max |gpu - cpu| {worst:.2e}", gn.iter().sum::<u32>());
@@ -177,7 +181,10 @@ fn contact_solve_matches_cpu_twin() {
             warm += ci[..used].iter().filter(|w| last[i * MAX_CON..][..MAX_CON].iter().any(|l| l.key == w.key && l.key != NO_KEY)).count();
         }
         let contacts: u32 = p.ncon.iter().sum();
-        println!("substep {substep} of {n} envs with {contacts} contacts ({warm} warm-started): {edge} with other contacts, {off} unconverged; the rest max |gpu - cpu| qpos {:.2e}, qvel {:.2e}, box pose {:.2e}, box velocity {:.2e}, impulses (relative) {:.2e}", worst[0], worst[1], worst[2], worst[3], worst[4]);
+        println!(
+            "substep {substep} of {n} envs with {contacts} contacts ({warm} warm-started): {edge} with other contacts, {off} unconverged; the rest max |gpu - cpu| qpos {:.2e}, qvel {:.2e}, box pose {:.2e}, box velocity {:.2e}, impulses (relative) {:.2e}",
+            worst[0], worst[1], worst[2], worst[3], worst[4]
+        );
         // In the second substep most contacts persist (the warm start is exercised).
         assert!(substep == 0 || warm * 2 > contacts as usize, "{warm} of {contacts} warm-started");
         assert!(off <= n / 100 && edge <= n / 500, "{off} environments differ, {edge} have other contacts");
@@ -217,7 +224,7 @@ fn a_dropped_box_settles_at_rest_on_its_face() {
     let sim = Sim::new(&cfg).unwrap();
     let half = sim.free_box.half;
     // flat from 0.1 m (its lowest face 0.1 m above the ground), and tilted 40 degrees about (1, 1, 0)
-    let tilted = cpu::math::quat_normalize([0.9396926, 0.2418448, 0.2418448, 0.0]);
+    let tilted = twin::math::quat_normalize([0.9396926, 0.2418448, 0.2418448, 0.0]);
     let pose: Vec<f32> = [[AWAY, 0.0, half[2] + 0.1], [AWAY, 0.2, 0.15]]
         .iter()
         .zip([Q_DOWN, tilted])
@@ -230,10 +237,20 @@ fn a_dropped_box_settles_at_rest_on_its_face() {
     for i in 0..2 {
         let q = [at2[i * 7 + 3], at2[i * 7 + 4], at2[i * 7 + 5], at2[i * 7 + 6]];
         // Which box axis points up, and the height it rests at.
-        let up = (0..3).map(|a| { let mut e = [0.0; 3]; e[a] = 1.0; cpu::math::quat_rotate(q, e)[2] }).collect::<Vec<_>>();
+        let up = (0..3)
+            .map(|a| {
+                let mut e = [0.0; 3];
+                e[a] = 1.0;
+                twin::math::quat_rotate(q, e)[2]
+            })
+            .collect::<Vec<_>>();
         let axis = (0..3).max_by(|&a, &b| up[a].abs().total_cmp(&up[b].abs())).unwrap();
         let rest = half[axis];
-        println!("box {i} after 2 s: centre {:?}, resting on the face normal to its axis {axis}, height error {:.2e} m", &at2[i * 7..i * 7 + 3], at2[i * 7 + 2] - rest);
+        println!(
+            "box {i} after 2 s: centre {:?}, resting on the face normal to its axis {axis}, height error {:.2e} m",
+            &at2[i * 7..i * 7 + 3],
+            at2[i * 7 + 2] - rest
+        );
         assert!((at2[i * 7 + 2] - rest).abs() < 1e-3 && up[axis].abs() > 0.9999, "box {i}: {:?}", &at2[i * 7..i * 7 + 7]);
     }
     steps(1000);
@@ -261,7 +278,14 @@ fn a_tossed_box_never_gains_energy() {
     for _ in 0..n {
         let q = common::random_quat(&mut rng);
         pose.extend([AWAY, 0.0, rng.uniform(0.08, 0.3), q[0], q[1], q[2], q[3]]);
-        vel.extend([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 2.0), rng.uniform(-8.0, 8.0), rng.uniform(-8.0, 8.0), rng.uniform(-8.0, 8.0)]);
+        vel.extend([
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 2.0),
+            rng.uniform(-8.0, 8.0),
+            rng.uniform(-8.0, 8.0),
+            rng.uniform(-8.0, 8.0),
+        ]);
     }
     let s = boxes(&sim, &cfg, &pose, &vel);
     let e0: Vec<f64> = (0..n).map(|i| energy(&b, g, &pose[i * 7..i * 7 + 7], &vel[i * 6..i * 6 + 6])).collect();
@@ -281,7 +305,9 @@ fn a_tossed_box_never_gains_energy() {
 
 #[test]
 fn the_resting_pose_agrees_with_mujoco() {
-    let golden: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/box_golden.json")).unwrap()).unwrap();
+    let golden: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/box_golden.json")).unwrap())
+            .unwrap();
     let cfg = free_config();
     let sim = Sim::new(&cfg).unwrap();
     let mass = golden["mass"].as_f64().unwrap() as f32;
@@ -297,7 +323,7 @@ fn the_resting_pose_agrees_with_mujoco() {
     };
     for name in names {
         let c = &golden["cases"][name];
-        pose.extend(shift(f(&c["pos"])).into_iter().chain(cpu::math::quat_normalize(f(&c["quat"]).try_into().unwrap())));
+        pose.extend(shift(f(&c["pos"])).into_iter().chain(twin::math::quat_normalize(f(&c["quat"]).try_into().unwrap())));
         vel.extend(f(&c["vel"]).into_iter().chain(f(&c["omega"])));
     }
     let s = boxes(&sim, &cfg, &pose, &vel);
@@ -339,7 +365,8 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     // gripper's closing axis (the hand's y) along the box's short side (its y), i.e. the hand
     // turned by the box's yaw.
     let grasp_z = sim.free_box.half[2] + common::fingertip_depth(&sim.model);
-    let goal_at = |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], grasp_z + dz].into_iter().chain(down(*yaw))).collect() };
+    let goal_at =
+        |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], grasp_z + dz].into_iter().chain(down(*yaw))).collect() };
     gpu.write(&s.ik_goal, &goal_at(0.15));
     // From home, the damped least squares run into joint 4's limit for boxes near the base (the
     // poses are reachable on another branch): those start again, alternately from the solution of
@@ -348,13 +375,13 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     let nq = m.nq;
     let goal = goal_at(0.15);
     let error = |i: usize, q: &[f32]| -> f32 {
-        let mut tree = cpu::tree::Tree::new(&m.bodies, m.nv);
+        let mut tree = twin::tree::Tree::new(&m.bodies, m.nv);
         tree.q.copy_from_slice(q);
         tree.fk(&m.bodies);
         let g = &goal[i * 7..][..7];
-        let dp = cpu::math::sub([g[0], g[1], g[2]], tree.xp[m.hand]);
-        let dr = cpu::ik::rotation_error([g[3], g[4], g[5], g[6]], tree.xr[m.hand]);
-        cpu::math::dot(dp, dp).sqrt() + cpu::math::dot(dr, dr).sqrt()
+        let dp = twin::math::sub([g[0], g[1], g[2]], tree.xp[m.hand]);
+        let dr = twin::ik::rotation_error([g[3], g[4], g[5], g[6]], tree.xr[m.hand]);
+        twin::math::dot(dp, dp).sqrt() + twin::math::dot(dr, dr).sqrt()
     };
     let mut start: Vec<f32> = s.read(gpu).unwrap().qpos;
     let mut best = vec![f32::INFINITY; n];
@@ -371,7 +398,9 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
         let random = common::random_qpos(m, n, 1000 + round);
         let solved: Vec<usize> = (0..n).filter(|&i| best[i] < 2e-3).collect();
         let near = |i: usize| -> usize {
-            let d = |j: usize| (0..3).map(|k| (goal[i * 7 + k] - goal[j * 7 + k]).powi(2)).sum::<f32>() + (spots[i].1 - spots[j].1).powi(2) * 0.01;
+            let d = |j: usize| {
+                (0..3).map(|k| (goal[i * 7 + k] - goal[j * 7 + k]).powi(2)).sum::<f32>() + (spots[i].1 - spots[j].1).powi(2) * 0.01
+            };
             *solved.iter().min_by(|&&a, &&b| d(a).total_cmp(&d(b))).unwrap_or(&i)
         };
         let q: Vec<f32> = (0..n)
@@ -389,7 +418,8 @@ fn the_scripted_grasp_lifts_boxes_from_their_true_pose() {
     s.set_ctrl(gpu, &start);
     // Hold there for 0.5 s while the box settles; then descend 0.15 m in 1 s, close for 1 s, lift
     // 0.3 m in 1 s and hold for 1 s: one IK target per control step.
-    let phases: [(f32, f32, bool, usize); 5] = [(0.15, 0.15, false, 50), (0.15, 0.0, false, 100), (0.0, 0.0, true, 100), (0.0, 0.3, true, 100), (0.3, 0.3, true, 100)];
+    let phases: [(f32, f32, bool, usize); 5] =
+        [(0.15, 0.15, false, 50), (0.15, 0.0, false, 100), (0.0, 0.0, true, 100), (0.0, 0.3, true, 100), (0.3, 0.3, true, 100)];
     let height = || -> Vec<f32> { read(&sim, &s).0.chunks(7).map(|p| p[2]).collect() };
     let (mut z0, mut top) = (vec![0.0f32; n], vec![f32::MIN; n]);
     for (k, &(from, to, closed, steps)) in phases.iter().enumerate() {
@@ -437,7 +467,8 @@ fn a_squeezed_box_hangs_still() {
     let (gpu, m) = (sim.gpu, &sim.model);
     let n = 8;
     let s = sim.state(n).unwrap();
-    let hand: Vec<f32> = (0..n).flat_map(|i| [0.35 + 0.03 * i as f32, -0.1 + 0.03 * i as f32, 0.4].into_iter().chain(down(0.1 * i as f32 - 0.4))).collect();
+    let hand: Vec<f32> =
+        (0..n).flat_map(|i| [0.35 + 0.03 * i as f32, -0.1 + 0.03 * i as f32, 0.4].into_iter().chain(down(0.1 * i as f32 - 0.4))).collect();
     s.set_qpos(gpu, &cfg.control.default_qpos.repeat(n));
     gpu.write(&s.ik_goal, &hand);
     for _ in 0..3 {

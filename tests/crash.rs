@@ -10,7 +10,6 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
 
-
 /// Runs `train --stage <stage> --resume` `rounds` times, each killed at a random moment up to `wait`
 /// seconds after it wrote its first checkpoint, and checks after each kill that the next run resumes
 /// from the newest checkpoint; returns how many kills left a checkpoint half-written (its temporary
@@ -40,7 +39,9 @@ fn kill_and_resume(stage: &str, cfg: &Path, logs: &Path, prefix: &str, rounds: u
         child.wait().unwrap();
         let said = std::fs::read_to_string(&log).unwrap();
         match &newest {
-            Some((iter, path)) => assert!(said.contains(&format!("resuming from {} (iteration {iter}", path.display())), "round {round}: {said}"),
+            Some((iter, path)) => {
+                assert!(said.contains(&format!("resuming from {} (iteration {iter}", path.display())), "round {round}: {said}")
+            }
             None => assert!(said.contains("--resume: no checkpoint"), "round {round}: {said}"),
         }
         torn += std::fs::read_dir(&dir).map_or(0, |d| d.flatten().filter(|e| e.path().extension().is_some_and(|x| x == "partial")).count());
@@ -77,7 +78,8 @@ fn killed_distillation_resumes_from_its_newest_checkpoint() {
     let small = "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n\n[bc]\nnum_envs = 2\nsteps_per_env = 4\nbuffer_steps = 6\nepochs = 1\nmini_batches = 2\nconv_channels = [4, 4]\nfusion = 1024\naction_hidden = [1024]\npose_hidden = [8]\n";
     // A student of ~1.2 M parameters: a ~14 MB checkpoint (networks and Adam) every iteration.
     std::fs::write(&cfg, small).unwrap();
-    let o = bin().args(["train", "--stage", "rl", "--max-iterations", "1", "--config"]).arg(&cfg).arg("--logs").arg(&logs).output().unwrap();
+    let o =
+        bin().args(["train", "--stage", "rl", "--max-iterations", "1", "--config"]).arg(&cfg).arg("--logs").arg(&logs).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let torn = kill_and_resume("bc", &cfg, &logs, checkpoint::STUDENT, 4, 2.0, 12);
     eprintln!("stage 2: {torn} of 4 kills left a half-written checkpoint behind");

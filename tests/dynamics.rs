@@ -5,9 +5,9 @@ mod common;
 
 use common::{Rng, max_abs_diff, model, random_qpos};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
 use grasp_gpu::model::{BodyDesc, JointDesc, JointKind, Model};
 use grasp_gpu::sim::Sim;
+use grasp_gpu::twin;
 
 fn sim() -> Sim {
     Sim::from_model(model(), &Config::default()).unwrap()
@@ -105,8 +105,8 @@ fn gpu_matches_twin(sim: &Sim) {
     assert_eq!((read(&s.qpos), read(&s.qvel)), (qpos.clone(), qvel.clone()), "the smooth dynamics leave the state as it is");
 
     let (mut qm, mut bias, mut vs, mut ld) = (vec![0.0; n * nv * nv], vec![0.0; n * nv], vec![0.0; n * nv], vec![0.0; n * nv * nv]);
-    let out = cpu::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias, qvel_smooth: &mut vs, qld: &mut ld };
-    cpu::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &qpos, &qvel, &ctrl, out);
+    let out = twin::dynamics::Outputs { qm: &mut qm, qfrc_bias: &mut bias, qvel_smooth: &mut vs, qld: &mut ld };
+    twin::dynamics::dynamics(&m.bodies, &m.dofs, &sim.opt, &qpos, &qvel, &ctrl, out);
     // Same f32 formulas; sums and the Cholesky solve may round differently (FMA on the GPU), and the
     // solve divides by h = 0.005 s worth of inertia: velocities agree to ~1e-4 rad/s.
     let e = [max_abs_diff(&gm, &qm), max_abs_diff(&gb, &bias), max_abs_diff(&gv, &vs), max_abs_diff(&gl, &ld)];

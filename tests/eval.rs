@@ -13,11 +13,9 @@ use grasp_gpu::task::script::{Script, snapshot};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/rsl_rl")
 }
-
 
 fn eval(logs: &Path, extra: &[&str]) -> Output {
     bin().args(["eval", "--stage", "rl", "--logs"]).arg(logs).args(extra).output().unwrap()
@@ -59,7 +57,8 @@ fn the_scripted_pick_lifts_boxes_from_a_reached_grasp_pose() {
     gpu.write(&s.box_pose, &boxes.concat());
     let task = grasp_gpu::task::grasp::GraspEnv::new(&cfg, 1).unwrap().opt;
     let reached: Vec<[f32; 7]> = snapshot(&sim, &s, &task).unwrap().iter().map(|x| x.hand).collect();
-    let off = reached.iter().zip(hand.chunks(7)).map(|(r, h)| (0..3).map(|k| (r[k] - h[k]).powi(2)).sum::<f32>().sqrt()).fold(0f32, f32::max);
+    let off =
+        reached.iter().zip(hand.chunks(7)).map(|(r, h)| (0..3).map(|k| (r[k] - h[k]).powi(2)).sum::<f32>().sqrt()).fold(0f32, f32::max);
     assert!(off < 5e-3, "the IK put a hand {off} m from its grasp pose");
     let script = Script::new(&cfg.eval);
     let mut lifted = Vec::new();
@@ -171,8 +170,16 @@ fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let bytes = std::fs::read(&ckpt).unwrap();
     check(eval(&logs, &["-B", "0"]), "0 environments", "at least 1");
     check(eval(&logs, &["--box-error=-0.01"]), "a negative box error", "not a number >= 0");
-    check(bin().args(["eval", "--stage", "bc", "--box-error", "0.02", "--logs"]).arg(&logs).output().unwrap(), "--box-error for the student", "--stage rl");
-    check(eval(&logs, &["--record", "--video-path", "/nonexistent/folder/clip"]), "unwritable video folder", "cannot write into /nonexistent/folder");
+    check(
+        bin().args(["eval", "--stage", "bc", "--box-error", "0.02", "--logs"]).arg(&logs).output().unwrap(),
+        "--box-error for the student",
+        "--stage rl",
+    );
+    check(
+        eval(&logs, &["--record", "--video-path", "/nonexistent/folder/clip"]),
+        "unwritable video folder",
+        "cannot write into /nonexistent/folder",
+    );
     // a checkpoint of another architecture than its saved configuration
     let cfg_text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     std::fs::write(dir.join("config.toml"), cfg_text.replace("actor_hidden = [16]", "actor_hidden = [32]")).unwrap();
@@ -191,7 +198,11 @@ fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let alone = logs.join("alone");
     std::fs::create_dir_all(&alone).unwrap();
     std::fs::copy(fixtures().join("model_v5.pt"), alone.join("model_v5.pt")).unwrap();
-    check(eval(&logs, &["--checkpoint", alone.join("model_v5.pt").to_str().unwrap()]), "another architecture (.pt)", "another architecture");
+    check(
+        eval(&logs, &["--checkpoint", alone.join("model_v5.pt").to_str().unwrap()]),
+        "another architecture (.pt)",
+        "another architecture",
+    );
     check(eval(&logs, &["--checkpoint", "/nonexistent/model.pt"]), "missing checkpoint file", "not found");
     // no checkpoint, then no saved config
     std::fs::remove_file(&ckpt).unwrap();
@@ -199,7 +210,8 @@ fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     std::fs::write(&ckpt, &bytes).unwrap();
     std::fs::remove_file(dir.join("config.toml")).unwrap();
     check(eval(&logs, &[]), "no saved config", "config.toml");
-    let written: Vec<String> = walk(&logs).into_iter().filter(|p| p.ends_with("eval.json") || p.ends_with(".mp4") || p.ends_with(".png")).collect();
+    let written: Vec<String> =
+        walk(&logs).into_iter().filter(|p| p.ends_with("eval.json") || p.ends_with(".mp4") || p.ends_with(".png")).collect();
     assert!(written.is_empty(), "nothing written for bad input: {written:?}");
 }
 
@@ -215,7 +227,9 @@ fn walk(dir: &Path) -> Vec<String> {
 #[test]
 fn rsl_rl_checkpoints_of_both_layouts_give_the_generators_outputs_and_evaluate() {
     let doc = read_json(&fixtures().join("outputs.json"));
-    let rows = |k: &str| -> Vec<Vec<f32>> { doc[k].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()).collect() };
+    let rows = |k: &str| -> Vec<Vec<f32>> {
+        doc[k].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()).collect()
+    };
     let (obs, want) = (rows("obs"), rows("mean"));
     let std_want: Vec<f32> = doc["std"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
     let dev = burn::tensor::Device::flex();

@@ -8,10 +8,10 @@
 
 mod common;
 
+use burn::tensor::Device;
 use common::{bin, rejected};
 use grasp_gpu::config::{BcConfig, Config, PpoConfig};
 use grasp_gpu::rl::{bc::Student, checkpoint, distill, ppo::Ppo};
-use burn::tensor::Device;
 use proptest::prelude::*;
 use proptest::test_runner::{Config as Runner, TestRunner};
 use std::path::{Path, PathBuf};
@@ -24,8 +24,29 @@ fn tmp(name: &str) -> PathBuf {
 
 /// Values that break numbers and types.
 const BAD: &[&str] = &[
-    "nan", "NaN", "inf", "-inf", "1e39", "-1e39", "1e400", "0", "-1", "-0.0", "1.5", "18446744073709551616", "4294967296", "9999999999",
-    "\"x\"", "\"\"", "[]", "[1, 2]", "[[]]", "true", "{}", "null", "",
+    "nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "1e39",
+    "-1e39",
+    "1e400",
+    "0",
+    "-1",
+    "-0.0",
+    "1.5",
+    "18446744073709551616",
+    "4294967296",
+    "9999999999",
+    "\"x\"",
+    "\"\"",
+    "[]",
+    "[1, 2]",
+    "[[]]",
+    "true",
+    "{}",
+    "null",
+    "",
 ];
 
 #[derive(Debug, Clone)]
@@ -196,7 +217,9 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
     let (path, bytes) = (tmp("checkpoint_4.ckpt"), std::fs::read(&valid).unwrap());
     fuzz("student checkpoint", &bytes, 300, |b| {
         std::fs::write(&path, b).unwrap();
-        let ok = distill::read(&path, &cfg, image).and_then(|blocks| checkpoint::load_record(&path, Student::new(&cfg, &dev), blocks.model)).is_ok();
+        let ok = distill::read(&path, &cfg, image)
+            .and_then(|blocks| checkpoint::load_record(&path, Student::new(&cfg, &dev), blocks.model))
+            .is_ok();
         assert!(!ok || b == bytes, "a changed checkpoint loaded");
         ok
     });

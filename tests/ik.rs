@@ -4,10 +4,10 @@ mod common;
 
 use common::{Rng, down, max_abs_diff, model, random_qpos};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
-use grasp_gpu::cpu::ik::rotation_error;
-use grasp_gpu::cpu::tree::Tree;
 use grasp_gpu::sim::Sim;
+use grasp_gpu::twin;
+use grasp_gpu::twin::ik::rotation_error;
+use grasp_gpu::twin::tree::Tree;
 
 fn home() -> Vec<f32> {
     Config::default().control.default_qpos
@@ -42,7 +42,7 @@ fn action_step_matches_cpu_twin() {
     sim.ik_step(&s, &sim.gpu.upload(&action));
     let gpu: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
     let mut want = vec![0.0; n * m.nv];
-    cpu::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
+    twin::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
     // (J J^T + 1e-4 I) near singular configurations amplifies f32 rounding up to ~1e4 times.
     let e = max_abs_diff(&gpu, &want);
     eprintln!("action IK, GPU vs twin over {n} envs: {e:e}");
@@ -66,7 +66,10 @@ fn action_step_moves_the_hand_as_asked_and_opens_the_gripper() {
     let (p2, r2) = hand_pose(&sim, &ctrl[9..]);
     let scale = sim.ik_opt.action_scale;
     // one linearised step: the hand goes ~action_scale along x, and turns ~action_scale about z
-    assert!((p1[0] - p0[0] - scale).abs() < 0.1 * scale && (p1[1] - p0[1]).abs() < 0.1 * scale && (p1[2] - p0[2]).abs() < 0.1 * scale, "{p0:?} -> {p1:?}");
+    assert!(
+        (p1[0] - p0[0] - scale).abs() < 0.1 * scale && (p1[1] - p0[1]).abs() < 0.1 * scale && (p1[2] - p0[2]).abs() < 0.1 * scale,
+        "{p0:?} -> {p1:?}"
+    );
     let turn = rotation_error(r2, r0);
     assert!((turn[2] - scale).abs() < 0.1 * scale && turn[0].abs() < 0.1 * scale && turn[1].abs() < 0.1 * scale, "{turn:?}");
     assert!(norm([p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]]) < 0.1 * scale, "pure rotation moved the hand");
@@ -130,7 +133,7 @@ fn full_solve_matches_cpu_twin() {
     let n = 1000;
     let (goal, _, ok) = solve_random_poses(&sim, n);
     let (mut want, mut want_ok, mut want_ctrl) = (vec![0.0; n * m.nq], vec![0.0; n], vec![0.0; n * m.nv]);
-    cpu::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &home().repeat(n), &goal, &mut want, &mut want_ok, &mut want_ctrl);
+    twin::ik::ik_solve(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &home().repeat(n), &goal, &mut want, &mut want_ok, &mut want_ctrl);
     for (i, c) in want_ctrl.chunks(m.nv).enumerate() {
         assert_eq!((c[7], c[8]), (sim.ik_opt.gripper, sim.ik_opt.gripper), "env {i}: the twin's fingers");
         assert_eq!(&c[..7], &want[i * m.nq..][..7], "env {i}: the twin's arm targets are its solution");
@@ -153,8 +156,10 @@ fn scripted_reach_follows_a_descent_close_and_lift() {
     let n = 64;
     let mut rng = Rng(12);
     // Per environment: a place over the reset area and a yaw; the hand starts 0.15 m above it.
-    let spots: Vec<([f32; 3], f32)> = (0..n).map(|_| ([rng.uniform(0.3, 0.6), rng.uniform(-0.2, 0.2), 0.3], rng.uniform(-0.7, 0.7))).collect();
-    let goal_at = |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], p[2] + dz].into_iter().chain(down(*yaw))).collect() };
+    let spots: Vec<([f32; 3], f32)> =
+        (0..n).map(|_| ([rng.uniform(0.3, 0.6), rng.uniform(-0.2, 0.2), 0.3], rng.uniform(-0.7, 0.7))).collect();
+    let goal_at =
+        |dz: f32| -> Vec<f32> { spots.iter().flat_map(|(p, yaw)| [p[0], p[1], p[2] + dz].into_iter().chain(down(*yaw))).collect() };
     let s = sim.state(n).unwrap();
     s.set_qpos(gpu, &home().repeat(n));
     gpu.write(&s.ik_goal, &goal_at(0.0));
@@ -183,12 +188,15 @@ fn scripted_reach_follows_a_descent_close_and_lift() {
             let e = norm([g[0] - f.xpos[o], g[1] - f.xpos[o + 1], g[2] - f.xpos[o + 2]]);
             worst_p = worst_p.max(e);
             mean_p += e / n as f32;
-            worst_r = worst_r.max(norm(rotation_error([g[3], g[4], g[5], g[6]], [f.xquat[r], f.xquat[r + 1], f.xquat[r + 2], f.xquat[r + 3]])));
+            worst_r =
+                worst_r.max(norm(rotation_error([g[3], g[4], g[5], g[6]], [f.xquat[r], f.xquat[r + 1], f.xquat[r + 2], f.xquat[r + 3]])));
             let want = if closed { 0.0 } else { 0.04 };
             assert_eq!((ctrl[i * m.nv + 7], ctrl[i * m.nv + 8]), (want, want), "env {i}: gripper targets");
             worst_finger = worst_finger.max((f.qpos[i * m.nq + 7] - want).abs().max((f.qpos[i * m.nq + 8] - want).abs()));
         }
-        println!("phase {k}: IK converged in {converged} of {n}; hand error mean {mean_p:.2e} m, worst {worst_p:.2e} m, {worst_r:.2e} rad; fingers within {worst_finger:.2e} m of their target");
+        println!(
+            "phase {k}: IK converged in {converged} of {n}; hand error mean {mean_p:.2e} m, worst {worst_p:.2e} m, {worst_r:.2e} rad; fingers within {worst_finger:.2e} m of their target"
+        );
         // The PD trails a target moving at speed v by v kv/kp (0.1 s for the arm joints), and
         // gravity makes the hand sag by a few mm under kp = 4500 (the same in MuJoCo with these gains).
         let speed = (to - from).abs() / 1.0;

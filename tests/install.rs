@@ -41,7 +41,8 @@ fn installed_binary_runs_from_an_empty_folder() {
     assert!(work.join("renders/env0_left.png").is_file() && work.join("renders/scene.png").is_file());
 
     // A user's config in the working folder, smaller than the default run; the robot stays built in.
-    std::fs::write(work.join("small.toml"), "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n").unwrap();
+    std::fs::write(work.join("small.toml"), "[ppo]\nnum_envs = 64\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n")
+        .unwrap();
     run(&exe, &work, &["train", "--stage", "rl", "--max-iterations", "2", "--config", "small.toml"]);
     assert!(work.join("logs/grasp_rl/model_2.ckpt").is_file() && work.join("logs/grasp_rl/config.toml").is_file());
 

@@ -6,14 +6,14 @@ mod common;
 use burn::tensor::{Tensor, TensorData};
 use common::{max_abs_diff, model, random_qpos};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
 use grasp_gpu::sim::Sim;
+use grasp_gpu::twin;
 
 fn cpu_xpos(sim: &Sim, qpos: &[f32]) -> Vec<f32> {
     let m = &sim.model;
     let n = qpos.len() / m.nq;
     let (mut xpos, mut xquat) = (vec![0.0; n * m.n_body() * 3], vec![0.0; n * m.n_body() * 4]);
-    cpu::kinematics::kinematics(&m.bodies, m.nq, qpos, &mut xpos, &mut xquat);
+    twin::kinematics::kinematics(&m.bodies, m.nq, qpos, &mut xpos, &mut xquat);
     xpos
 }
 

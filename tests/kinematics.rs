@@ -4,8 +4,8 @@ mod common;
 
 use common::{max_abs_diff, model, random_qpos, rotation_angle};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
 use grasp_gpu::sim::{Sim, State};
+use grasp_gpu::twin;
 
 /// Pre-fills every output with NaN, so a slot the kernels forget to write fails the comparison.
 fn poison(sim: &Sim, s: &State) {
@@ -31,8 +31,8 @@ fn gpu_matches_cpu_twin_on_4096_random_configurations() {
     let mut xpos = vec![0.0; n * m.n_body() * 3];
     let mut xquat = vec![0.0; n * m.n_body() * 4];
     let mut jac = vec![0.0; n * 6 * m.nv];
-    cpu::kinematics::kinematics(&m.bodies, m.nq, &qpos, &mut xpos, &mut xquat);
-    cpu::jacobian::jacobian(&m.bodies, m.nv, m.hand, &xpos, &xquat, &mut jac);
+    twin::kinematics::kinematics(&m.bodies, m.nq, &qpos, &mut xpos, &mut xquat);
+    twin::jacobian::jacobian(&m.bodies, m.nv, m.hand, &xpos, &xquat, &mut jac);
 
     // Same f32 formulas in the same order; only sin/cos differ (the driver's vs Rust's libm, a few
     // ulps), which ten chained transforms of ~1 m lever arms grow to ~1e-6.

@@ -3,8 +3,8 @@
 mod common;
 
 use grasp_gpu::config::Config;
+use grasp_gpu::layout::model::{JNT_FIXED, JNT_HINGE, JNT_SLIDE};
 use grasp_gpu::model::Model;
-use grasp_gpu::model::gpu::{JNT_FIXED, JNT_HINGE, JNT_SLIDE};
 
 #[test]
 fn shipped_urdf_is_the_panda_tree() {
@@ -13,7 +13,10 @@ fn shipped_urdf_is_the_panda_tree() {
     assert_eq!(names, ["link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "left_finger", "right_finger"]);
     assert_eq!((m.nq, m.nv), (9, 9));
     let types: Vec<u32> = m.bodies.iter().map(|b| b.jnt_type).collect();
-    assert_eq!(types, [JNT_FIXED, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_FIXED, JNT_SLIDE, JNT_SLIDE]);
+    assert_eq!(
+        types,
+        [JNT_FIXED, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_HINGE, JNT_FIXED, JNT_SLIDE, JNT_SLIDE]
+    );
     for (i, b) in m.bodies.iter().enumerate().skip(1) {
         assert!((b.parent as usize) < i, "parent after child at {i}");
     }

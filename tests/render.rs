@@ -5,10 +5,10 @@ mod common;
 
 use common::{Rng, random_qpos};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
-use grasp_gpu::render::gpu::Camera;
+use grasp_gpu::layout::render::Camera;
 use grasp_gpu::render::{Renderer, Views, camera};
 use grasp_gpu::sim::{Sim, State};
+use grasp_gpu::twin;
 
 struct Scene {
     sim: Sim,
@@ -49,7 +49,7 @@ impl Scene {
         let mut out = Vec::new();
         for l in &v.launches {
             let mut part = vec![f32::NAN; l.shape.iter().product()];
-            cpu::raster::raster(&l.opt, &v.cams, &self.renderer.tris, &f.xpos, &f.xquat, &box_pose, &mut part);
+            twin::raster::raster(&l.opt, &v.cams, &self.renderer.tris, &f.xpos, &f.xquat, &box_pose, &mut part);
             out.extend(part);
         }
         out
@@ -115,9 +115,9 @@ fn launches_split_to_fit_a_binding_give_the_same_image() {
 
 /// Where the pinhole camera puts world point p, in pixel coordinates (pixel centres at k + 0.5).
 fn project(cam: &Camera, p: [f32; 3]) -> [f32; 2] {
-    let d = cpu::math::sub(p, cam.pos);
-    let z = cpu::math::dot(d, cam.fwd);
-    [cam.cx + cam.fx * cpu::math::dot(d, cam.right) / z, cam.cy - cam.fy * cpu::math::dot(d, cam.up) / z]
+    let d = twin::math::sub(p, cam.pos);
+    let z = twin::math::dot(d, cam.fwd);
+    [cam.cx + cam.fx * twin::math::dot(d, cam.right) / z, cam.cy - cam.fy * twin::math::dot(d, cam.up) / z]
 }
 
 /// Pixels of a view (3, H, W) that are the box's red, and their centroid (pixel-centre coordinates).
@@ -166,7 +166,10 @@ fn the_box_centre_projects_where_the_pinhole_model_puts_it_and_shrinks_with_dist
             let (count, centroid) = red(view, w, h);
             let predicted = project(&cam, [xs[i], ys[i], 0.025]);
             let err = ((centroid[0] - predicted[0] as f64).powi(2) + (centroid[1] - predicted[1] as f64).powi(2)).sqrt();
-            println!("camera {c}, box at ({}, {}): {count} px, centroid {centroid:?}, pinhole {predicted:?}, error {err:.2} px", xs[i], ys[i]);
+            println!(
+                "camera {c}, box at ({}, {}): {count} px, centroid {centroid:?}, pinhole {predicted:?}, error {err:.2} px",
+                xs[i], ys[i]
+            );
             assert!(count > 0 && err < 1.0, "camera {c} env {i}: {count} red pixels, error {err} px");
             areas.push(count);
         }
@@ -185,9 +188,12 @@ fn a_link_in_front_of_the_box_hides_it() {
     let f = s.state.read(s.sim.gpu).unwrap();
     let hb = s.sim.model.hand * 3;
     let hq = s.sim.model.hand * 4;
-    let hand = cpu::math::add([f.xpos[hb], f.xpos[hb + 1], f.xpos[hb + 2]], cpu::math::quat_rotate([f.xquat[hq], f.xquat[hq + 1], f.xquat[hq + 2], f.xquat[hq + 3]], [0.0, 0.0, 0.03]));
+    let hand = twin::math::add(
+        [f.xpos[hb], f.xpos[hb + 1], f.xpos[hb + 2]],
+        twin::math::quat_rotate([f.xquat[hq], f.xquat[hq + 1], f.xquat[hq + 2], f.xquat[hq + 3]], [0.0, 0.0, 0.03]),
+    );
     let cam = camera(&cfg.render.cameras[0]);
-    let along = |t: f32| cpu::math::add(cam.pos, cpu::math::scale(cpu::math::sub(hand, cam.pos), t));
+    let along = |t: f32| twin::math::add(cam.pos, twin::math::scale(twin::math::sub(hand, cam.pos), t));
     let upright = [1.0, 0.0, 0.0, 0.0];
     // env 0: the box on the line of sight, behind the hand; env 1: in front of it.
     let (behind, in_front) = (along(1.2), along(0.75));
@@ -200,7 +206,7 @@ fn a_link_in_front_of_the_box_hides_it() {
     let f = s.state.read(s.sim.gpu).unwrap();
     let box_pose: Vec<f32> = s.sim.gpu.read(&s.state.box_pose).unwrap();
     let mut bare = vec![0.0; img.len()];
-    cpu::raster::raster(&v.launches[0].opt, &v.cams, &alone, &f.xpos, &f.xquat, &box_pose, &mut bare);
+    twin::raster::raster(&v.launches[0].opt, &v.cams, &alone, &f.xpos, &f.xquat, &box_pose, &mut bare);
     let [_, ch, h, w] = v.shape;
     let pixel = |img: &[f32], env: usize, p: [f32; 3]| {
         let [x, y] = project(&cam, p).map(|c| c as usize);
@@ -220,8 +226,9 @@ fn a_link_in_front_of_the_box_hides_it() {
 
 #[test]
 fn the_viewers_frame_matches_its_twin_and_the_video_tiles() {
+    use grasp_gpu::layout::present::PresentOpt;
     use grasp_gpu::render::image::tile_rgb8;
-    use grasp_gpu::viewer::present::{Frame, PresentOpt};
+    use grasp_gpu::viewer::present::Frame;
     let gpu = grasp_gpu::gpu::Gpu::get().unwrap();
     let mut rng = Rng(11);
     // 5 views of 2 cameras of 24 x 16. The rasterizer writes multiples of 1 / 255 (its colours are
@@ -238,7 +245,7 @@ fn the_viewers_frame_matches_its_twin_and_the_video_tiles() {
         let frame = Frame::new(gpu, opt);
         frame.draw(gpu, &handle);
         let got: Vec<u32> = gpu.read(&frame.pixels).unwrap();
-        let want = cpu::present::present(&opt, &image);
+        let want = twin::present::present(&opt, &image);
         assert_eq!(got.len(), want.len());
         let bad: Vec<(usize, u32, u32)> = (0..got.len()).filter(|&i| got[i] != want[i]).map(|i| (i, got[i], want[i])).take(5).collect();
         assert!(bad.is_empty(), "{opt:?}: (pixel, gpu, twin) {bad:x?}");

@@ -6,10 +6,10 @@ mod common;
 use burn::tensor::{Tensor, TensorData};
 use common::{Rng, max_abs_diff, random_qpos};
 use grasp_gpu::config::Config;
-use grasp_gpu::cpu;
+use grasp_gpu::layout::task::{Episode, MODE_STEP, N_OBS};
 use grasp_gpu::rl::env::VecEnv;
-use grasp_gpu::task::gpu::{Episode, MODE_STEP, N_OBS};
 use grasp_gpu::task::grasp::GraspEnv;
+use grasp_gpu::twin;
 
 fn env(n: usize, seed: u32) -> GraspEnv {
     let mut cfg = Config::default();
@@ -37,7 +37,9 @@ fn task_stage_matches_cpu_twin_on_random_states() {
             [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), 0.025, q[0], q[1], q[2], q[3]]
         })
         .collect();
-    let mut episode: Vec<Episode> = (0..n).map(|i| Episode { len: if i % 7 == 0 { 300 } else { i as u32 % 300 }, resets: i as u32 % 5, sum: rng.uniform(0.0, 2.0), pad0: 0 }).collect();
+    let mut episode: Vec<Episode> = (0..n)
+        .map(|i| Episode { len: if i % 7 == 0 { 300 } else { i as u32 % 300 }, resets: i as u32 % 5, sum: rng.uniform(0.0, 2.0), pad0: 0 })
+        .collect();
     qvel[10 * m.nv + 3] = f32::NAN;
     qpos[20 * m.nq] = f32::INFINITY;
     box_pose[30 * 7 + 4] = f32::NAN;
@@ -55,16 +57,17 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     }
     e.task(MODE_STEP);
 
-    let (mut obs, mut reward, mut done, mut tout, mut fsum, mut flen) = (vec![0.0; n * N_OBS], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut obs, mut reward, mut done, mut tout, mut fsum, mut flen) =
+        (vec![0.0; n * N_OBS], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut nonfinite = 0;
     let home = Config::default().control.default_qpos;
-    let opt = grasp_gpu::task::gpu::TaskOpt { mode: MODE_STEP, ..e.opt };
-    cpu::grasp_task::grasp_task(
+    let opt = grasp_gpu::layout::task::TaskOpt { mode: MODE_STEP, ..e.opt };
+    twin::grasp_task::grasp_task(
         &m.bodies,
         m.nq,
         &opt,
         &home,
-        cpu::grasp_task::Buffers {
+        twin::grasp_task::Buffers {
             qpos: &mut qpos,
             qvel: &mut qvel,
             ctrl: &mut ctrl,
@@ -86,7 +89,10 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     assert_eq!(read(&e, &e.done), done);
     assert_eq!(read(&e, &e.time_out), tout);
     assert_eq!(read(&e, &e.final_len), flen);
-    assert_eq!(gpu.read::<Episode>(&e.episode).unwrap().iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>(), episode.iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>());
+    assert_eq!(
+        gpu.read::<Episode>(&e.episode).unwrap().iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>(),
+        episode.iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>()
+    );
     assert!(done.iter().filter(|&&d| d == 1.0).count() > n / 10, "some episodes must end");
     // f32 formulas with transcendental functions: a few ulps apart
     let close = |name: &str, a: &[f32], b: &[f32], tol: f32| {
@@ -101,7 +107,10 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     close("ctrl", &read(&e, &s.ctrl), &ctrl, 0.0);
     close("box_pose", &read(&e, &s.box_pose), &box_pose, 1e-6);
     close("box_vel", &read(&e, &s.box_vel), &box_vel, 0.0);
-    assert!((0..n).all(|i| (done[i] == 1.0) == box_vel[i * 6..i * 6 + 6].iter().all(|&v| v == 0.0)), "reset zeroes exactly the ended episodes' box velocities");
+    assert!(
+        (0..n).all(|i| (done[i] == 1.0) == box_vel[i * 6..i * 6 + 6].iter().all(|&v| v == 0.0)),
+        "reset zeroes exactly the ended episodes' box velocities"
+    );
     for i in [10, 20, 30] {
         assert_eq!((done[i], tout[i], reward[i]), (1.0, 0.0, 0.0), "non-finite env {i}");
     }
@@ -116,7 +125,7 @@ fn reward_is_dt_when_the_frames_coincide_and_obs_starts_with_finger_minus_box() 
     let qpos = random_qpos(m, n, 8);
     gpu.write(&s.qpos, &qpos);
     // the box placed exactly on each environment's gripper frame
-    let mut t = cpu::tree::Tree::new(&m.bodies, m.nq);
+    let mut t = twin::tree::Tree::new(&m.bodies, m.nq);
     let box_pose: Vec<f32> = qpos
         .chunks(m.nq)
         .flat_map(|q| {
@@ -263,7 +272,10 @@ fn with_box_gives_the_tasks_observations_of_a_box_moved_elsewhere() {
     gpu.write(&s.box_pose, &moved);
     e.task(MODE_STEP);
     let want = read(&e, &e.obs);
-    let got = grasp_gpu::task::grasp::with_box(before.clone(), Tensor::<2>::from_data(TensorData::new(moved, [n, 7]), &gpu.device)).into_data().try_to_vec::<f32>().unwrap();
+    let got = grasp_gpu::task::grasp::with_box(before.clone(), Tensor::<2>::from_data(TensorData::new(moved, [n, 7]), &gpu.device))
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
     assert!(max_abs_diff(&got, &want) < 1e-6, "off by {}", max_abs_diff(&got, &want));
     assert!(max_abs_diff(&before.into_data().try_to_vec::<f32>().unwrap(), &want) > 0.05, "the box moved");
 }

@@ -1,6 +1,8 @@
 //! PPO on a fast toy environment (brax's idea): it must learn within a few iterations; TensorBoard
 //! must read the events; checkpoints must round-trip and refuse another architecture.
 
+mod common;
+
 use anyhow::Result;
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
@@ -50,7 +52,7 @@ impl VecEnv for Fast {
     fn step(&mut self, actions: Tensor<2>) -> Result<Step> {
         let reward = (actions - self.target.clone()).square().sum_dim(1).squeeze_dim::<1>(1) * (-0.25) + 1.0;
         self.t += 1;
-        let end = self.t % self.episode_steps() == 0;
+        let end = self.t.is_multiple_of(self.episode_steps());
         let flag = Tensor::<1>::ones([self.n], &self.dev) * if end { 1.0 } else { 0.0 };
         self.target = Tensor::random([self.n, 2], Distribution::Uniform(-1.0, 1.0), &self.dev);
         Ok(Step {
@@ -66,7 +68,15 @@ impl VecEnv for Fast {
 }
 
 fn cfg() -> PpoConfig {
-    PpoConfig { num_envs: 64, steps_per_env: 16, actor_hidden: vec![32, 32], critic_hidden: vec![32, 32], learning_rate: 1e-3, save_interval: 1000, ..PpoConfig::default() }
+    PpoConfig {
+        num_envs: 64,
+        steps_per_env: 16,
+        actor_hidden: vec![32, 32],
+        critic_hidden: vec![32, 32],
+        learning_rate: 1e-3,
+        save_interval: 1000,
+        ..PpoConfig::default()
+    }
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -109,14 +119,16 @@ fn ppo_learns_the_fast_env_and_tensorboard_reads_its_events() {
         Ok(o) if o.status.success() => {
             let text = String::from_utf8_lossy(&o.stdout);
             eprintln!("tensorboard: {text}");
-            if !text.contains("no tensorboard") {
+            if text.contains("no tensorboard") {
+                common::missing("TensorBoard", "pip install tensorboard");
+            } else {
                 let f: Vec<&str> = text.split_whitespace().collect();
                 assert_eq!((f[0], f[1]), ("40", "40"), "{text}");
                 assert!(f[2].parse::<f32>().unwrap() > 0.9, "{text}");
             }
         }
         Ok(o) => panic!("tensorboard could not read the events: {}", String::from_utf8_lossy(&o.stderr)),
-        Err(e) => eprintln!("python3 not available ({e}): TensorBoard check not run"),
+        Err(_) => common::missing("python3, TensorBoard's host", "apt-get install python3"),
     }
 }
 
@@ -149,7 +161,16 @@ fn checkpoints_round_trip_and_refuse_another_architecture() {
 fn ppo_also_trains_with_the_networks_on_the_gpu_device() {
     // The other --nn-device path: networks on the simulator's own wgpu device (here lavapipe).
     let dev = grasp_gpu::gpu::Gpu::get().unwrap().device.clone();
-    let c = PpoConfig { num_envs: 16, steps_per_env: 4, mini_batches: 2, epochs: 2, actor_hidden: vec![8], critic_hidden: vec![8], save_interval: 1000, ..cfg() };
+    let c = PpoConfig {
+        num_envs: 16,
+        steps_per_env: 4,
+        mini_batches: 2,
+        epochs: 2,
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        save_interval: 1000,
+        ..cfg()
+    };
     let ppo = Ppo::new(&c, 2, 2, &dev, 5);
     let mut runner = Runner::new(Fast::new(16), ppo, tmp("gpu"), Device::flex()).unwrap();
     let mut lines = Vec::new();

@@ -1,7 +1,7 @@
 //! The viewer under Xvfb: `eval --stage rl` opens a window that shows the scene as our renderer draws
 //! it, answers the keys, survives a resize, and ends with the usual summary when `q` is pressed or
-//! the window is closed mid-episode. Skipped, with a message, where Xvfb is not installed
-//! (.ci/run installs it).
+//! the window is closed mid-episode. Skipped, with a message, where Xvfb is not installed,
+//! except under CI=true (.ci/run installs it), where that fails.
 #![cfg(all(unix, not(target_os = "macos")))]
 
 mod common;
@@ -30,16 +30,23 @@ impl Drop for Xvfb {
 
 fn xvfb() -> Option<Xvfb> {
     if Command::new("Xvfb").arg("-help").stderr(Stdio::null()).status().is_err() {
-        eprintln!("skipped: Xvfb is not installed (apt-get install xvfb; .ci/run does)");
+        common::missing("Xvfb", "apt-get install xvfb");
         return None;
     }
     // A display number no other server here uses: the tests of this process run side by side, each
     // with its own server.
     static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let free = |n: &u32| !Path::new(&format!("/tmp/.X11-unix/X{n}")).exists() && !Path::new(&format!("/tmp/.X{n}-lock")).exists();
-    let n = std::iter::repeat_with(|| 100 + (std::process::id() % 100) * 8 + NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst)).take(50).find(free)?;
+    let n = std::iter::repeat_with(|| 100 + (std::process::id() % 100) * 8 + NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst))
+        .take(50)
+        .find(free)?;
     let display = format!(":{n}");
-    let server = Command::new("Xvfb").args([display.as_str(), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().ok()?;
+    let server = Command::new("Xvfb")
+        .args([display.as_str(), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .ok()?;
     let x = Xvfb { server, display };
     let t0 = Instant::now();
     while !Path::new(&format!("/tmp/.X11-unix/X{n}")).exists() {
@@ -49,12 +56,17 @@ fn xvfb() -> Option<Xvfb> {
     Some(x)
 }
 
-
-
 /// `eval` in a window on `x`, its output going to files in `logs`.
 fn eval_in(x: &Xvfb, logs: &Path) -> Child {
     let out = |name: &str| std::fs::File::create(logs.join(name)).unwrap();
-    bin().env("DISPLAY", &x.display).args(["eval", "--stage", "rl", "-B", "4", "--logs"]).arg(logs).stdout(out("stdout")).stderr(out("stderr")).spawn().unwrap()
+    bin()
+        .env("DISPLAY", &x.display)
+        .args(["eval", "--stage", "rl", "-B", "4", "--logs"])
+        .arg(logs)
+        .stdout(out("stdout"))
+        .stderr(out("stderr"))
+        .spawn()
+        .unwrap()
 }
 
 struct Screen {
@@ -118,7 +130,8 @@ impl Screen {
         let (min, max) = (setup.min_keycode, setup.max_keycode);
         let map = self.conn.get_keyboard_mapping(min, max - min + 1).unwrap().reply().unwrap();
         let per = map.keysyms_per_keycode as usize;
-        let code = (0..=(max - min) as usize).find(|&i| map.keysyms[i * per] == keysym).map(|i| min + i as u8).expect("a keycode for the keysym");
+        let code =
+            (0..=(max - min) as usize).find(|&i| map.keysyms[i * per] == keysym).map(|i| min + i as u8).expect("a keycode for the keysym");
         self.conn.set_input_focus(InputFocus::POINTER_ROOT, w, CURRENT_TIME).unwrap();
         for kind in [KEY_PRESS_EVENT, KEY_RELEASE_EVENT] {
             let e = KeyPressEvent {
@@ -367,7 +380,14 @@ fn view_runs_the_teacher_until_q() {
     let logs = tmp("viewer", "view");
     trained(&logs);
     let out = |name: &str| std::fs::File::create(logs.join(name)).unwrap();
-    let mut child = bin().env("DISPLAY", &x.display).args(["view", "--policy", "rl", "-B", "2", "--speed", "2", "--logs"]).arg(&logs).stdout(out("stdout")).stderr(out("stderr")).spawn().unwrap();
+    let mut child = bin()
+        .env("DISPLAY", &x.display)
+        .args(["view", "--policy", "rl", "-B", "2", "--speed", "2", "--logs"])
+        .arg(&logs)
+        .stdout(out("stdout"))
+        .stderr(out("stderr"))
+        .spawn()
+        .unwrap();
     let scr = Screen::open(&x);
     let w = scr.find("grasp-gpu view rl", &mut child, &logs);
     scr.wait_title(w, |t| step_of(t) >= 20);

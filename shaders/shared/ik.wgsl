@@ -1,6 +1,6 @@
 // What the two IK stages share: their first bindings and the outer product of the damped least
 // squares step dq = J^T (J J^T + lambda^2 I)^-1 dx, which src/sim/ik.rs writes out for the model's
-// tree with the hand Jacobian in registers (CPU twin: src/cpu/ik.rs, dls).
+// tree with the hand Jacobian in registers (CPU twin: src/twin/ik.rs, dls).
 
 //!include shared/quat.wgsl
 //!include shared/model.wgsl

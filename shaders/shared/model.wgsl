@@ -1,5 +1,5 @@
 // The robot model as the GPU sees it: read-only, shared by all environments. Each struct is mirrored by
-// a #[repr(C)] struct in src/model/gpu.rs (named there); a test checks both layouts agree.
+// a #[repr(C)] struct in src/layout/model.rs (named there); a test checks both layouts agree.
 
 const JNT_FIXED: u32 = 0u;
 const JNT_HINGE: u32 = 1u;

@@ -1,4 +1,4 @@
-// The viewer's copy of rendered views into a window. Rust mirror: src/viewer/present.rs (layout
+// The viewer's copy of rendered views into a window. Rust mirror: src/layout/present.rs (layout
 // checked by a test).
 
 // The views of one image (n_view, 3 n_cam, height, width) laid out as a mosaic: views on a grid of

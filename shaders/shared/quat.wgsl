@@ -1,5 +1,5 @@
 // Quaternions are vec4<f32>(w, x, y, z), scalar first, as everywhere in grasp-gpu.
-// CPU twin: src/cpu/math.rs (same formulas, same order of operations).
+// CPU twin: src/twin/math.rs (same formulas, same order of operations).
 
 fn quat_mul(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
     return vec4<f32>(

@@ -1,4 +1,4 @@
-// The rasterizer's model and options. Rust mirrors: src/render/gpu.rs (layouts checked by a test).
+// The rasterizer's model and options. Rust mirrors: src/layout/render.rs (layouts checked by a test).
 
 // One triangle of the tessellated scene, in its body's frame, wound counter-clockwise seen from
 // outside. body == RasterOpt.n_body: the task's box, posed by box_pose.

@@ -1,6 +1,6 @@
 // Counter-based random numbers: a value depends only on (seed, stream, counter), so an
 // environment's draws are reproducible from the seed whatever the number of environments.
-// CPU twin: src/cpu/rng.rs.
+// CPU twin: src/twin/rng.rs.
 
 // PCG's output permutation as a 32-bit hash.
 fn pcg_hash(v: u32) -> u32 {

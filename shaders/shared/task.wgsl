@@ -1,4 +1,4 @@
-// Layout of the grasp task's buffers. Mirrored by #[repr(C)] structs in src/task/gpu.rs; a test checks
+// Layout of the grasp task's buffers. Mirrored by #[repr(C)] structs in src/layout/task.rs; a test checks
 // both layouts agree.
 
 const MODE_STEP: u32 = 0u;         // after a physics step: reward, done, reset of done environments

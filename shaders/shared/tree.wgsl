@@ -1,6 +1,6 @@
 // Walking the kinematic tree of one environment in registers. Every stage that includes this binds
 // dims at 0 and the bodies at 1; the stage loads `q` (and what else it needs) for its environment.
-// CPU twin: src/cpu/tree.rs.
+// CPU twin: src/twin/tree.rs.
 
 //!include shared/quat.wgsl
 //!include shared/model.wgsl

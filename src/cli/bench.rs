@@ -25,12 +25,12 @@
 //! collect_steps_per_s (seconds: the timed collection), device, batch. A public contract: extend only.
 
 use crate::config::Config;
-use crate::cpu;
 use crate::rl::env::{VecEnv, VisionEnv};
 use crate::sim::Sim;
 use crate::task::grasp::GraspEnv;
-use burn::tensor::{Distribution, Tensor};
+use crate::twin;
 use anyhow::Result;
+use burn::tensor::{Distribution, Tensor};
 use serde_json::json;
 use std::time::{Duration, Instant};
 
@@ -133,7 +133,11 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let mut env = GraspEnv::new(cfg, n)?;
     let (nn, _) = args.nn_device.pick(env.sim.gpu);
     let teacher = match &args.policy {
-        Some(path) => Some(crate::rl::checkpoint::load_teacher(path, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), &nn).map_err(crate::config::InputError::wrap)?.actor),
+        Some(path) => Some(
+            crate::rl::checkpoint::load_teacher(path, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), &nn)
+                .map_err(crate::config::InputError::wrap)?
+                .actor,
+        ),
         None => None,
     };
     let mut obs = env.reset(true)?.policy()?;
@@ -160,7 +164,7 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
         ("dynamics", ms(&mut || sim.dynamics(state))?),
         ("collide", ms(&mut || sim.collide(state))?),
         ("solve", ms(&mut || sim.solve(state))?),
-        ("task", ms(&mut || env.task(crate::task::gpu::MODE_STEP))?),
+        ("task", ms(&mut || env.task(crate::layout::task::MODE_STEP))?),
     ];
     let adapter = &sim.gpu.adapter;
     if args.json {
@@ -172,7 +176,10 @@ fn env(cfg: &Config, args: &Args, n: usize) -> Result<()> {
         );
     } else {
         let actions = args.policy.as_ref().map_or("random actions".to_string(), |p| format!("the actions of {}", p.display()));
-        println!("grasp env on {} ({:?}): {n} envs x {} steps under {actions} in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
+        println!(
+            "grasp env on {} ({:?}): {n} envs x {} steps under {actions} in {seconds:.3} s = {rate:.0} env-steps/s",
+            adapter.name, adapter.backend, args.steps
+        );
         let list: Vec<String> = stages.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
         println!("ms per call (dynamics, collide and solve run {} times a step): {}", sim.substeps, list.join(", "));
     }
@@ -209,8 +216,8 @@ fn render(cfg: &Config, args: &Args, n: usize) -> Result<()> {
 }
 
 fn ppo(cfg: &Config, args: &Args, n: usize) -> Result<()> {
+    use crate::layout::task::N_OBS;
     use crate::rl::ppo::{Ppo, Rollout};
-    use crate::task::gpu::N_OBS;
     use burn::module::Module;
     let gpu = crate::gpu::Gpu::get()?;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
@@ -244,17 +251,25 @@ fn ppo(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let update_ms = t0.elapsed().as_secs_f64() * 1e3 / updates as f64;
     let (batch, device) = (n * c.steps_per_env / c.mini_batches, if on_cpu { "cpu" } else { "gpu" });
     if args.json {
-        println!("{}", json!({"bench": "ppo", "update_ms": update_ms, "updates": updates, "batch": batch, "device": device, "envs": n, "adapter": gpu.adapter.name}));
+        println!(
+            "{}",
+            json!({"bench": "ppo", "update_ms": update_ms, "updates": updates, "batch": batch, "device": device, "envs": n, "adapter": gpu.adapter.name})
+        );
     } else {
-        println!("ppo update on the {device} ({}): {update_ms:.1} ms per mini-batch of {batch} samples (mean of {updates}: actor {:?}, critic {:?})", if on_cpu { "Burn flex" } else { gpu.adapter.name.as_str() }, c.actor_hidden, c.critic_hidden);
+        println!(
+            "ppo update on the {device} ({}): {update_ms:.1} ms per mini-batch of {batch} samples (mean of {updates}: actor {:?}, critic {:?})",
+            if on_cpu { "Burn flex" } else { gpu.adapter.name.as_str() },
+            c.actor_hidden,
+            c.critic_hidden
+        );
     }
     Ok(())
 }
 
 fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     use crate::rl::bc::{Bc, dagger};
-    use burn::module::Module;
     use crate::rl::nets::ActorCritic;
+    use burn::module::Module;
     if args.batch == 0 {
         return Err(crate::config::InputError::msg("--batch must be at least 1"));
     }
@@ -297,7 +312,11 @@ fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let mut obs = env.reset(false)?.policy()?;
     let mut step = || -> Result<()> {
         let v = env.vision()?;
-        let (act, _, _) = dagger(net.forward(v.images.to_device(&nn), v.hand.to_device(&nn)).action, actor.forward(obs.clone().to_device(&nn)), cfg.bc.dagger_threshold);
+        let (act, _, _) = dagger(
+            net.forward(v.images.to_device(&nn), v.hand.to_device(&nn)).action,
+            actor.forward(obs.clone().to_device(&nn)),
+            cfg.bc.dagger_threshold,
+        );
         obs = env.step(act.to_device(&gpu.device))?.obs.policy()?;
         Ok(())
     };
@@ -353,8 +372,14 @@ fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
             })
         );
     } else {
-        println!("physics on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s", adapter.name, adapter.backend, args.steps);
-        println!("CPU twin, 1 thread: {n} envs x {cpu_steps} steps in {cpu_seconds:.3} s = {cpu_rate:.0} env-steps/s; GPU/CPU = {:.1}x", rate / cpu_rate);
+        println!(
+            "physics on {} ({:?}): {n} envs x {} steps in {seconds:.3} s = {rate:.0} env-steps/s",
+            adapter.name, adapter.backend, args.steps
+        );
+        println!(
+            "CPU twin, 1 thread: {n} envs x {cpu_steps} steps in {cpu_seconds:.3} s = {cpu_rate:.0} env-steps/s; GPU/CPU = {:.1}x",
+            rate / cpu_rate
+        );
     }
     Ok(())
 }
@@ -368,7 +393,7 @@ pub fn bench_targets(qpos: &[f32]) -> Vec<f32> {
 fn cpu_twin(sim: &Sim, qpos: &[f32], ctrl: &[f32], max_steps: usize, budget: Duration) -> (usize, f64) {
     let m = &sim.model;
     let (n, nb, nv) = (qpos.len() / m.nq, m.n_body(), m.nv);
-    let mut p = cpu::physics::Physics::new(m, sim.free_box, n);
+    let mut p = twin::physics::Physics::new(m, sim.free_box, n);
     p.qpos.copy_from_slice(qpos);
     p.ctrl.copy_from_slice(ctrl);
     let geoms = m.moving_collision_geoms();
@@ -379,8 +404,8 @@ fn cpu_twin(sim: &Sim, qpos: &[f32], ctrl: &[f32], max_steps: usize, budget: Dur
         for _ in 0..sim.substeps {
             p.substep(m, &geoms, &sim.opt, sim.contacts);
         }
-        cpu::kinematics::kinematics(&m.bodies, m.nq, &p.qpos, &mut xpos, &mut xquat);
-        cpu::jacobian::jacobian(&m.bodies, nv, m.hand, &xpos, &xquat, &mut jac);
+        twin::kinematics::kinematics(&m.bodies, m.nq, &p.qpos, &mut xpos, &mut xquat);
+        twin::jacobian::jacobian(&m.bodies, nv, m.hand, &xpos, &xquat, &mut jac);
         steps += 1;
     }
     (steps, t0.elapsed().as_secs_f64())

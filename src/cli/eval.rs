@@ -14,10 +14,10 @@ use crate::rl::env::VecEnv;
 use crate::rl::nets::Mlp;
 use crate::rl::{checkpoint, distill, import};
 use crate::task::grasp::{GraspEnv, with_box};
-use crate::task::stereo::Cameras;
-use burn::tensor::{Device, Tensor};
 use crate::task::script::{Phase, Script, Snapshot, snapshot};
+use crate::task::stereo::Cameras;
 use anyhow::{Context, Result};
+use burn::tensor::{Device, Tensor};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -161,8 +161,10 @@ struct EnvReport {
     /// box rose less than 2 cm), "slip" (it rose, but is not high enough or not between the fingers
     /// at the end of the lift).
     failure: Option<&'static str>,
-    /// The student only: how far (m) its pose head placed the box from the box's centre at the
-    /// policy's last step (the two views' estimates averaged).
+    /// The student only: where its pose head placed the box at the policy's last step (position, m,
+    /// and quaternion; `StudentOut::box_estimate`), and how far (m) that was from the box's centre.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    box_seen: Option<[f32; 7]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     box_seen_error: Option<f32>,
     /// With --box-error: where the teacher observed the box, from where it was (m, x and y).
@@ -213,13 +215,20 @@ pub(super) fn inputs(base: &Config, stage: Stage, args: &Source) -> Result<Input
                 return Err(input(format!("checkpoint {} not found", f.display())));
             }
             if stage == Stage::Bc && import::is_pytorch(f) {
-                return Err(input(format!("{}: a PyTorch checkpoint holds a teacher; --stage bc evaluates a student (checkpoint_<iter>.ckpt)", f.display())));
+                return Err(input(format!(
+                    "{}: a PyTorch checkpoint holds a teacher; --stage bc evaluates a student (checkpoint_<iter>.ckpt)",
+                    f.display()
+                )));
             }
             (f.clone(), f.parent().unwrap_or(Path::new(".")).join("config.toml"))
         }
         None => {
             if !dir.is_dir() {
-                return Err(input(format!("no log folder {}: train first (grasp-gpu train --stage {}) or pass --checkpoint FILE", dir.display(), stage.name())));
+                return Err(input(format!(
+                    "no log folder {}: train first (grasp-gpu train --stage {}) or pass --checkpoint FILE",
+                    dir.display(),
+                    stage.name()
+                )));
             }
             let saved = dir.join("config.toml");
             if !saved.is_file() {
@@ -270,6 +279,8 @@ fn writable(dir: &Path) -> bool {
 
 /// The evaluated policy: the teacher's actor on the privileged observations, or the student on
 /// what its cameras see.
+// One policy an evaluation, never stored in bulk: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 pub(super) enum Policy {
     Teacher(Mlp),
     /// The student, its cameras, which weights act: "average" or "trained" (eval.json's `weights`),
@@ -314,7 +325,9 @@ impl Policy {
     pub fn load(inp: &Inputs, stage: Stage, env: &GraspEnv, dev: &Device) -> Result<Self> {
         let cfg = &inp.cfg;
         match stage {
-            Stage::Rl => Ok(Policy::Teacher(checkpoint::load_teacher(&inp.checkpoint, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), dev)?.actor)),
+            Stage::Rl => Ok(Policy::Teacher(
+                checkpoint::load_teacher(&inp.checkpoint, &cfg.ppo, env.obs_groups()[0].1, env.num_actions(), dev)?.actor,
+            )),
             Stage::Bc => {
                 let cams = Cameras::new(env, cfg)?;
                 let b = distill::read(&inp.checkpoint, &cfg.bc, cams.image_shape())?;
@@ -323,7 +336,10 @@ impl Policy {
                     (false, Some(_)) => (b.model, "average"),
                     (false, None) => (b.model, "trained"),
                     (true, Some(trained)) => (trained, "trained"),
-                    (true, None) => anyhow::bail!("{}: --trained-weights, but this student holds one set of weights (trained without [bc] ema_decay)", inp.checkpoint.display()),
+                    (true, None) => anyhow::bail!(
+                        "{}: --trained-weights, but this student holds one set of weights (trained without [bc] ema_decay)",
+                        inp.checkpoint.display()
+                    ),
                 };
                 let student = checkpoint::load_record(&inp.checkpoint, Student::new(&cfg.bc, dev), weights)?;
                 Ok(Policy::Student(student, cams, which, None))
@@ -332,9 +348,9 @@ impl Policy {
     }
 
     /// The deterministic action (the teacher's mean; the student in inference mode) for the state
-    /// `obs` describes; for the student also how far (m) its pose head places the box from where it
-    /// is, (n): the two views' estimate (`StudentOut::box_estimate`).
-    pub fn act(&mut self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> (Tensor<2>, Option<Tensor<1>>) {
+    /// `obs` describes; for the student also where its pose head places the box (n, 7: its
+    /// estimate, `StudentOut::box_estimate`) and how far that is from where the box is (n, m).
+    pub fn act(&mut self, env: &GraspEnv, obs: Tensor<2>, dev: &Device) -> (Tensor<2>, Option<(Tensor<2>, Tensor<1>)>) {
         match self {
             Policy::Teacher(actor) => (actor.forward(obs.to_device(dev)), None),
             Policy::Student(student, cams, _, control) => {
@@ -344,12 +360,12 @@ impl Policy {
                 let off = seen.clone().narrow(1, 0, 3) - v.box_pose.to_device(dev).narrow(1, 0, 3);
                 let action = match control {
                     Some(c) => {
-                        let seen = c.smooth(seen);
+                        let seen = c.smooth(seen.clone());
                         c.actor.forward(with_box(obs.to_device(dev), seen))
                     }
                     None => out.action,
                 };
-                (action, Some(off.square().sum_dim(1).sqrt().squeeze_dim::<1>(1)))
+                (action, Some((seen, off.square().sum_dim(1).sqrt().squeeze_dim::<1>(1))))
             }
         }
     }
@@ -404,12 +420,23 @@ impl Recorder {
             Video::create(&paths[2], tiled.0, tiled.1, fps)?,
         ];
         let every = cfg.eval.frame_every(cfg.sim.dt);
-        Ok(Self { renderer, scene, student, videos, paths, still: name("scene.png"), still_step: still_step / every * every, every, cols, scale })
+        Ok(Self {
+            renderer,
+            scene,
+            student,
+            videos,
+            paths,
+            still: name("scene.png"),
+            still_step: still_step / every * every,
+            every,
+            cols,
+            scale,
+        })
     }
 
     /// Before control step `k`: a frame of every video when k falls on the frame rate.
     fn frame(&mut self, env: &GraspEnv, k: usize) -> Result<()> {
-        if k % self.every != 0 {
+        if !k.is_multiple_of(self.every) {
             return Ok(());
         }
         let (sim, s) = (&env.sim, &env.state);
@@ -456,7 +483,6 @@ fn turned_deg(a: &[f32], b: &[f32]) -> f32 {
     quat([a[0], a[1], a[2], a[3]]).angle_between(quat([b[0], b[1], b[2], b[3]])).to_degrees()
 }
 
-
 /// An evaluation in progress: the policy's episode, then the script, one control step at a time, so
 /// that the viewer can pace it (headless, it simply runs to the end).
 struct Evaluation {
@@ -477,8 +503,8 @@ struct Evaluation {
     start: Vec<Snapshot>,
     ends: Vec<Vec<Snapshot>>,
     reached: Vec<[f32; 7]>,
-    /// The student's: Policy::act's box error at the policy's last step.
-    seen_error: Option<Vec<f32>>,
+    /// The student's: Policy::act's box estimate (n x 7) and its error (n) at the policy's last step.
+    seen: Option<(Vec<f32>, Vec<f32>)>,
     bar: indicatif::ProgressBar,
     t0: Instant,
 }
@@ -528,7 +554,8 @@ impl Evaluation {
             let gpu = self.env.sim.gpu;
             self.obs = self.env.step(action.to_device(&gpu.device))?.obs.policy()?;
             if k + 1 == self.policy_steps {
-                self.seen_error = seen.map(|t| t.into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))).transpose()?;
+                let read = |t: burn::tensor::TensorData| t.try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"));
+                self.seen = seen.map(|(at, off)| Ok::<_, anyhow::Error>((read(at.into_data())?, read(off.into_data())?))).transpose()?;
                 self.ends.push(self.snapshot()?);
                 self.reached = self.ends[0].iter().map(|s| s.hand).collect();
                 self.phase_done(Phase::Policy);
@@ -570,7 +597,8 @@ impl Evaluation {
                 let turned = turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]);
                 let rise = lift.box_pose[2] - s0.box_pose[2];
                 let success = self.script.lifted(s0.box_pose[2], lift);
-                let straddled = crate::task::script::between([pol.box_pose[0], pol.box_pose[1], pol.box_pose[2]], pol.pads, cfg.eval.success_radius);
+                let straddled =
+                    crate::task::script::between([pol.box_pose[0], pol.box_pose[1], pol.box_pose[2]], pol.pads, cfg.eval.success_radius);
                 let failure = match () {
                     _ if success => None,
                     _ if moved > 0.01 || turned > 10.0 || !straddled => Some("pose"),
@@ -588,7 +616,8 @@ impl Evaluation {
                     lift: rise,
                     success,
                     failure,
-                    box_seen_error: self.seen_error.as_ref().map(|e| e[i]),
+                    box_seen: self.seen.as_ref().map(|(at, _)| std::array::from_fn(|k| at[7 * i + k])),
+                    box_seen_error: self.seen.as_ref().map(|(_, off)| off[i]),
                     box_offset: offsets.map(|d| d[i]),
                 }
             })
@@ -619,7 +648,15 @@ impl crate::viewer::Show for Evaluation {
     }
 
     fn status(&self) -> Result<String> {
-        Ok(format!("grasp-gpu eval {} | {} | step {}/{} | lifted {}/{}", self.stage.name(), self.phase().name(), self.k, self.total, self.lifted()?, self.env.state.n_env))
+        Ok(format!(
+            "grasp-gpu eval {} | {} | step {}/{} | lifted {}/{}",
+            self.stage.name(),
+            self.phase().name(),
+            self.k,
+            self.total,
+            self.lifted()?,
+            self.env.state.n_env
+        ))
     }
 }
 
@@ -637,7 +674,7 @@ pub fn wilson(k: usize, n: usize) -> [f64; 2] {
 fn box_offsets(seed: u32, n: usize, r: f64) -> Vec<[f32; 2]> {
     (0..n as u32)
         .map(|i| {
-            let a = std::f32::consts::TAU * crate::cpu::rng::rand01(seed, i, 0xB0E5);
+            let a = std::f32::consts::TAU * crate::twin::rng::rand01(seed, i, 0xB0E5);
             [r as f32 * a.cos(), r as f32 * a.sin()]
         })
         .collect()
@@ -645,7 +682,9 @@ fn box_offsets(seed: u32, n: usize, r: f64) -> Vec<[f32; 2]> {
 
 pub fn run(base: &Config, args: &Args) -> Result<()> {
     if args.box_error > 0.0 && args.stage != Stage::Rl {
-        return Err(input("--box-error moves the box that the teacher observes (--stage rl); the student sees the box in its views".into()));
+        return Err(input(
+            "--box-error moves the box that the teacher observes (--stage rl); the student sees the box in its views".into(),
+        ));
     }
     if args.teacher.is_some() && args.stage != Stage::Bc {
         return Err(input("--teacher acts on the box that a student sees (--stage bc)".into()));
@@ -694,7 +733,11 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         if on_cpu { "the CPU (Burn flex)" } else { "the GPU" },
         args.teacher.as_ref().map_or(String::new(), |t| format!("; the teacher {} acts on the box the student sees", t.display()))
     );
-    let recorder = if args.record { Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?) } else { None };
+    let recorder = if args.record {
+        Some(Recorder::new(&env, cfg, &inp.dir.join(&args.video_path), policy_steps + cfg.eval.script_steps / 2)?)
+    } else {
+        None
+    };
     let obs = Tensor::zeros([1, 1], &gpu.device);
     // --box-error: one offset an episode, round r's environments taking r n_env.. (r + 1) n_env
     let offsets = (args.box_error > 0.0).then(|| box_offsets(cfg.task.seed, rounds * inp.n_env, args.box_error));
@@ -707,7 +750,25 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
     };
     let bar = super::progress::steps(total, Phase::Policy.name());
     let box_offset = offset_tensor(0);
-    let mut ev = Evaluation { stage: args.stage, env, policy, nn, script, recorder, policy_steps, total, k: 0, obs, box_offset, start: vec![], ends: vec![], reached: vec![], seen_error: None, bar, t0 };
+    let mut ev = Evaluation {
+        stage: args.stage,
+        env,
+        policy,
+        nn,
+        script,
+        recorder,
+        policy_steps,
+        total,
+        k: 0,
+        obs,
+        box_offset,
+        start: vec![],
+        ends: vec![],
+        reached: vec![],
+        seen: None,
+        bar,
+        t0,
+    };
     ev.begin()?;
     match (!args.headless).then(crate::viewer::display) {
         Some(Ok(el)) => {
@@ -731,7 +792,15 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         }
         let round = ev.reports(cfg, round_offsets(r));
         if rounds > 1 {
-            ev.bar.suspend(|| eprintln!("round {}/{rounds}: lifted {}/{} ({:.1} s)", r + 1, round.iter().filter(|e| e.success).count(), inp.n_env, ev.t0.elapsed().as_secs_f64()));
+            ev.bar.suspend(|| {
+                eprintln!(
+                    "round {}/{rounds}: lifted {}/{} ({:.1} s)",
+                    r + 1,
+                    round.iter().filter(|e| e.success).count(),
+                    inp.n_env,
+                    ev.t0.elapsed().as_secs_f64()
+                )
+            });
         }
         envs.extend(round);
     }

@@ -67,7 +67,6 @@ fn print_config(cfg: &crate::config::Config, from_file: bool) -> anyhow::Result<
     Ok(())
 }
 
-
 /// Runs a command; errors print as one line. Exit codes: 0 ok, 1 failure, 2 bad input (config,
 /// arguments, input files) or no usable GPU adapter.
 pub fn run(cli: Cli) -> ExitCode {

@@ -8,7 +8,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// A bar of `len` steps named `prefix` on stderr, hidden where stderr is no terminal.
 pub fn steps(len: usize, prefix: &str) -> ProgressBar {
     let bar = ProgressBar::new(len as u64).with_prefix(prefix.to_string());
-    bar.set_style(ProgressStyle::with_template("{prefix:>6} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}").expect("a valid template").progress_chars("#>."));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>6} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}")
+            .expect("a valid template")
+            .progress_chars("#>."),
+    );
     bar
 }
 
@@ -18,7 +22,11 @@ impl Progress {
     /// A bar from `start` to `until` iterations on stderr (hidden where stderr is no terminal).
     pub fn new(start: usize, until: usize) -> Self {
         let bar = ProgressBar::new(until as u64).with_position(start as u64);
-        bar.set_style(ProgressStyle::with_template("[{bar:30}] {pos}/{len} iterations, {elapsed_precise} elapsed, ETA {msg}").expect("a valid template").progress_chars("#>."));
+        bar.set_style(
+            ProgressStyle::with_template("[{bar:30}] {pos}/{len} iterations, {elapsed_precise} elapsed, ETA {msg}")
+                .expect("a valid template")
+                .progress_chars("#>."),
+        );
         bar.set_message("after the first iteration");
         Self(bar)
     }

@@ -65,6 +65,14 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let path = args.out.join("scene.png");
     write_png(&path, &scene.read(gpu)?, w, h, 1)?;
     written.push(path);
-    println!("wrote {} images to {} ({} triangles; student {w0} x {h0} shown {s}x)", written.len(), args.out.display(), renderer.tris.len(), w0 = student.shape[3], h0 = student.shape[2], s = args.scale);
+    println!(
+        "wrote {} images to {} ({} triangles; student {w0} x {h0} shown {s}x)",
+        written.len(),
+        args.out.display(),
+        renderer.tris.len(),
+        w0 = student.shape[3],
+        h0 = student.shape[2],
+        s = args.scale
+    );
     Ok(())
 }

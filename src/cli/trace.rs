@@ -15,7 +15,7 @@
 //! `box_size` (full extents, m) defaults to the config's, `box_mass` to its density times the volume.
 
 use crate::config::{Config, TaskConfig};
-use crate::model::gpu::FreeBox;
+use crate::layout::model::FreeBox;
 use crate::sim::Sim;
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
@@ -59,10 +59,14 @@ pub struct EnvIn {
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
-    let text = std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {}", args.input.display())).map_err(crate::config::InputError::wrap)?;
+    let text = std::fs::read_to_string(&args.input)
+        .with_context(|| format!("cannot read {}", args.input.display()))
+        .map_err(crate::config::InputError::wrap)?;
     let sim = Sim::new(cfg)?;
     let (nq, nv) = (sim.model.nq, sim.model.nv);
-    let envs = parse(&text, nq, nv).with_context(|| format!("invalid trace input {}", args.input.display())).map_err(crate::config::InputError::wrap)?;
+    let envs = parse(&text, nq, nv)
+        .with_context(|| format!("invalid trace input {}", args.input.display()))
+        .map_err(crate::config::InputError::wrap)?;
     let out = trace(&sim, &cfg.task, &envs)?;
     let tmp = args.output.with_extension("json.partial");
     std::fs::write(&tmp, serde_json::to_string(&out)?).with_context(|| format!("cannot write {}", tmp.display()))?;
@@ -241,11 +245,19 @@ mod tests {
         assert!(err(r#"{"env": []}"#).contains("`envs`"));
         assert!(err(r#"{"envs": [{"qpos": [1,2]}]}"#).contains("`envs[0].qpos` has 2 numbers, expected 9"));
         let q = "[0,0,0,0,0,0,0,0,0]";
-        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}}}, {{"qpos": {q}, "box_pos": [1, "a", 2]}}]}}"#)).contains("`envs[1].box_pos[1]` is not a number"));
+        assert!(
+            err(&format!(r#"{{"envs": [{{"qpos": {q}}}, {{"qpos": {q}, "box_pos": [1, "a", 2]}}]}}"#))
+                .contains("`envs[1].box_pos[1]` is not a number")
+        );
         assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "ctrl": [{q}, [1]]}}]}}"#)).contains("`envs[0].ctrl[1]` has 1 numbers"));
-        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "qvel": [1e39,0,0,0,0,0,0,0,0]}}]}}"#)).contains("`envs[0].qvel[0]` is not finite"));
+        assert!(
+            err(&format!(r#"{{"envs": [{{"qpos": {q}, "qvel": [1e39,0,0,0,0,0,0,0,0]}}]}}"#)).contains("`envs[0].qvel[0]` is not finite")
+        );
         assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_free": 1}}]}}"#)).contains("`envs[0].box_free` must be true or false"));
-        assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_size": [0.1, 0, 0.1]}}]}}"#)).contains("`envs[0].box_size` must be three positive"));
+        assert!(
+            err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_size": [0.1, 0, 0.1]}}]}}"#))
+                .contains("`envs[0].box_size` must be three positive")
+        );
         assert!(err(&format!(r#"{{"envs": [{{"qpos": {q}, "box_mass": -1}}]}}"#)).contains("`envs[0].box_mass` must be a positive mass"));
     }
 }

@@ -144,7 +144,8 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
             None => eprintln!("--resume: no checkpoint in {}, starting afresh", dir.display()),
         }
     }
-    std::fs::write(dir.join("config.toml"), cfg.to_toml()).with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
+    std::fs::write(dir.join("config.toml"), cfg.to_toml())
+        .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
     eprintln!(
         "training the teacher: {} envs, iterations {}..{}, environments on {} ({:?}), networks on {}; logs in {}",
         cfg.ppo.num_envs,
@@ -182,7 +183,12 @@ pub(super) fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) ->
             let rl = logs.join(format!("{}_rl", cfg.ppo.experiment));
             match checkpoint::list(&rl, checkpoint::TEACHER).pop() {
                 Some((_, p)) => p,
-                None => return Err(input(format!("no teacher: no model_<iter>.ckpt in {}; train one first (grasp-gpu train --stage rl) or pass --teacher FILE", rl.display()))),
+                None => {
+                    return Err(input(format!(
+                        "no teacher: no model_<iter>.ckpt in {}; train one first (grasp-gpu train --stage rl) or pass --teacher FILE",
+                        rl.display()
+                    )));
+                }
             }
         }
     };
@@ -210,7 +216,12 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
     };
     if need > room {
         let gib = |x: u64| x as f64 / (1u64 << 30) as f64;
-        let msg = format!("the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B", b.buffer_steps * b.num_envs, gib(whole), gib(room));
+        let msg = format!(
+            "the experience buffer ({} samples: bc.buffer_steps x environments) needs {:.1} GiB, more than {what} ({:.1} GiB): lower bc.buffer_steps or -B",
+            b.buffer_steps * b.num_envs,
+            gib(whole),
+            gib(room)
+        );
         return Err(InputError::msg(msg));
     }
     let bc = Bc::new(&cfg, &nn);
@@ -221,7 +232,8 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
             None => eprintln!("--resume: no checkpoint in {}, starting afresh", dir.display()),
         }
     }
-    std::fs::write(dir.join("config.toml"), cfg.to_toml()).with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
+    std::fs::write(dir.join("config.toml"), cfg.to_toml())
+        .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
     eprintln!(
         "distilling {} into the student: {} envs x {} steps per iteration, iterations {}..{}, buffer {} samples ({:.0} MiB); environments on {} ({:?}), networks on {}; logs in {}",
         teacher_path.display(),

@@ -36,10 +36,8 @@ impl Gpu {
     /// The buffer behind a Burn f32 tensor (made contiguous first if it is a strided view). The handle
     /// shares the tensor's memory: our kernels read it in place.
     pub fn handle<const D: usize>(&self, tensor: Tensor<D>) -> Handle {
-        let t: CubeTensor = tensor
-            .without_autodiff()
-            .try_into_primitive::<Cube>()
-            .unwrap_or_else(|_| panic!("tensor is not on grasp-gpu's device"));
+        let t: CubeTensor =
+            tensor.without_autodiff().try_into_primitive::<Cube>().unwrap_or_else(|_| panic!("tensor is not on grasp-gpu's device"));
         assert_eq!(t.dtype, DType::F32, "grasp-gpu kernels read f32 tensors");
         burn::backend::wgpu::into_contiguous(t).handle
     }

@@ -97,7 +97,7 @@ impl Gpu {
 
     /// The largest buffer a kernel can bind (the smaller of the binding and the buffer limits).
     pub fn max_binding_bytes(&self) -> u64 {
-        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+        self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size)
     }
 
     /// Bytes of device memory reserved by the device's allocator (our buffers and Burn's tensors).

@@ -1,13 +1,13 @@
 //! The robot: URDF -> [`RobotDesc`] (a tree in f64, as written) -> [`Model`] (flat f32 arrays for the
 //! GPU, MuJoCo's naming: body, dof, geom, qpos, qvel). Bodies are in tree order: parents first.
 
-pub mod gpu;
 pub mod pose;
 mod urdf;
 
 use crate::config::Config;
-use bytemuck::Zeroable;
+use crate::layout::model as layout;
 use anyhow::{Context, Result, bail};
+use bytemuck::Zeroable;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum JointKind {
@@ -27,11 +27,21 @@ pub struct JointDesc {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Shape {
-    Box { half: [f64; 3] },
+    Box {
+        half: [f64; 3],
+    },
     /// Segment along local z of length 2 * half_length, swept by a sphere of `radius`.
-    Capsule { radius: f64, half_length: f64 },
-    Cylinder { radius: f64, half_length: f64 },
-    Sphere { radius: f64 },
+    Capsule {
+        radius: f64,
+        half_length: f64,
+    },
+    Cylinder {
+        radius: f64,
+        half_length: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -77,11 +87,11 @@ impl RobotDesc {
 pub struct Model {
     pub desc: RobotDesc,
     /// (n_body) in tree order.
-    pub bodies: Vec<gpu::Body>,
+    pub bodies: Vec<layout::Body>,
     /// (nv) limits, armature, damping.
-    pub dofs: Vec<gpu::Dof>,
+    pub dofs: Vec<layout::Dof>,
     /// (n_geom) collision and visual primitives.
-    pub geoms: Vec<gpu::Geom>,
+    pub geoms: Vec<layout::Geom>,
     pub nq: usize,
     pub nv: usize,
     /// Body indices of the links the task uses.
@@ -103,8 +113,8 @@ impl Model {
 
     pub fn from_desc(desc: RobotDesc, config: &Config) -> Result<Self> {
         let (cfg, ctl) = (&config.robot, &config.control);
-        if desc.bodies.len() > gpu::MAX_BODY {
-            bail!("{} links, more than the {} the kernels handle", desc.bodies.len(), gpu::MAX_BODY);
+        if desc.bodies.len() > layout::MAX_BODY {
+            bail!("{} links, more than the {} the kernels handle", desc.bodies.len(), layout::MAX_BODY);
         }
         let find = |name: &str, key: &str| {
             desc.body(name).with_context(|| format!("link '{name}' (robot.{key} in the config) not found in the URDF"))
@@ -117,14 +127,14 @@ impl Model {
         let (mut bodies, mut dofs, mut geoms) = (Vec::new(), Vec::new(), Vec::new());
         for (i, b) in desc.bodies.iter().enumerate() {
             let (jnt_type, axis, adr) = match &b.joint {
-                None => (gpu::JNT_FIXED, [0.0; 3], 0),
+                None => (layout::JNT_FIXED, [0.0; 3], 0),
                 Some(j) => {
                     let range = j.range.map_or([1.0, -1.0], |r| [r[0] as f32, r[1] as f32]);
                     let d = dofs.len();
                     if d >= ctl.kp.len() {
                         bail!("joint '{}' is dof {d}, but control.kp/kv/force_limit have {} entries", j.name, ctl.kp.len());
                     }
-                    dofs.push(gpu::Dof {
+                    dofs.push(layout::Dof {
                         range,
                         armature: cfg.armature,
                         damping: cfg.damping,
@@ -134,14 +144,14 @@ impl Model {
                         pad0: 0.0,
                     });
                     let kind = match j.kind {
-                        JointKind::Hinge => gpu::JNT_HINGE,
-                        JointKind::Slide => gpu::JNT_SLIDE,
+                        JointKind::Hinge => layout::JNT_HINGE,
+                        JointKind::Slide => layout::JNT_SLIDE,
                     };
                     (kind, j.axis, dofs.len() as u32 - 1)
                 }
             };
             let [ixx, iyy, izz, ixy, ixz, iyz] = b.inertia;
-            bodies.push(gpu::Body {
+            bodies.push(layout::Body {
                 pos: v3(b.pos, 0.0),
                 quat: v4(b.quat),
                 axis: v3(axis, 0.0),
@@ -153,15 +163,15 @@ impl Model {
                 qpos_adr: adr,
                 dof_adr: adr,
             });
-            for (list, flags) in [(&b.collision, gpu::GEOM_COLLIDE), (&b.visual, gpu::GEOM_VISUAL)] {
+            for (list, flags) in [(&b.collision, layout::GEOM_COLLIDE), (&b.visual, layout::GEOM_VISUAL)] {
                 for g in list {
                     let (kind, size) = match g.shape {
-                        Shape::Box { half } => (gpu::GEOM_BOX, half),
-                        Shape::Capsule { radius, half_length } => (gpu::GEOM_CAPSULE, [radius, half_length, 0.0]),
-                        Shape::Cylinder { radius, half_length } => (gpu::GEOM_CYLINDER, [radius, half_length, 0.0]),
-                        Shape::Sphere { radius } => (gpu::GEOM_SPHERE, [radius, 0.0, 0.0]),
+                        Shape::Box { half } => (layout::GEOM_BOX, half),
+                        Shape::Capsule { radius, half_length } => (layout::GEOM_CAPSULE, [radius, half_length, 0.0]),
+                        Shape::Cylinder { radius, half_length } => (layout::GEOM_CYLINDER, [radius, half_length, 0.0]),
+                        Shape::Sphere { radius } => (layout::GEOM_SPHERE, [radius, 0.0, 0.0]),
                     };
-                    geoms.push(gpu::Geom {
+                    geoms.push(layout::Geom {
                         pos: v3(g.pos, 0.0),
                         quat: v4(g.quat),
                         size: v3(size, 0.0),
@@ -175,8 +185,12 @@ impl Model {
             }
         }
         let nv = dofs.len();
-        if nv > gpu::MAX_DOF || nv != ctl.kp.len() {
-            bail!("{nv} dofs: the kernels handle up to {} and control.kp/kv/force_limit must have one entry each ({} given)", gpu::MAX_DOF, ctl.kp.len());
+        if nv > layout::MAX_DOF || nv != ctl.kp.len() {
+            bail!(
+                "{nv} dofs: the kernels handle up to {} and control.kp/kv/force_limit must have one entry each ({} given)",
+                layout::MAX_DOF,
+                ctl.kp.len()
+            );
         }
         Ok(Self { desc, bodies, dofs, geoms, nq: nv, nv, hand, left_finger, right_finger })
     }
@@ -189,7 +203,7 @@ impl Model {
     pub fn moves(&self, b: usize) -> bool {
         let mut k = b as i32;
         while k >= 0 {
-            if self.bodies[k as usize].jnt_type != gpu::JNT_FIXED {
+            if self.bodies[k as usize].jnt_type != layout::JNT_FIXED {
                 return true;
             }
             k = self.bodies[k as usize].parent;
@@ -202,7 +216,7 @@ impl Model {
     pub fn fingertip(&self, finger: usize) -> [f32; 3] {
         self.geoms
             .iter()
-            .filter(|g| g.body as usize == finger && g.flags & gpu::GEOM_COLLIDE != 0)
+            .filter(|g| g.body as usize == finger && g.flags & layout::GEOM_COLLIDE != 0)
             .map(|g| [g.pos[0], g.pos[1], g.pos[2]])
             .max_by(|a, b| a[2].total_cmp(&b[2]))
             .unwrap_or([0.0; 3])
@@ -211,9 +225,9 @@ impl Model {
     /// The collision geoms that take part in contacts: those of bodies that move (the base's would
     /// only ever meet the ground it stands on). Never empty: a robot without any gets one inert
     /// geom (flags 0), since a GPU buffer cannot be empty.
-    pub fn moving_collision_geoms(&self) -> Vec<gpu::Geom> {
-        let geoms: Vec<gpu::Geom> =
-            self.geoms.iter().filter(|g| g.flags & gpu::GEOM_COLLIDE != 0 && self.moves(g.body as usize)).copied().collect();
-        if geoms.is_empty() { vec![gpu::Geom::zeroed()] } else { geoms }
+    pub fn moving_collision_geoms(&self) -> Vec<layout::Geom> {
+        let geoms: Vec<layout::Geom> =
+            self.geoms.iter().filter(|g| g.flags & layout::GEOM_COLLIDE != 0 && self.moves(g.body as usize)).copied().collect();
+        if geoms.is_empty() { vec![layout::Geom::zeroed()] } else { geoms }
     }
 }

@@ -26,12 +26,8 @@ fn from_urdf(robot: &urdf_rs::Robot) -> Result<RobotDesc> {
             }
         }
     }
-    let roots: Vec<&str> = robot
-        .links
-        .iter()
-        .filter(|l| !robot.joints.iter().any(|j| j.child.link == l.name))
-        .map(|l| l.name.as_str())
-        .collect();
+    let roots: Vec<&str> =
+        robot.links.iter().filter(|l| !robot.joints.iter().any(|j| j.child.link == l.name)).map(|l| l.name.as_str()).collect();
     let [root] = roots[..] else {
         bail!("expected one root link (a link that is no joint's child), found {}: {roots:?}", roots.len());
     };
@@ -49,7 +45,14 @@ fn from_urdf(robot: &urdf_rs::Robot) -> Result<RobotDesc> {
             Some(j) => (j.origin.xyz.0, quat_from_rpy(j.origin.rpy.0), convert_joint(j)?),
         };
         let inertial = &l.inertial;
-        let inertia = [inertial.inertia.ixx, inertial.inertia.iyy, inertial.inertia.izz, inertial.inertia.ixy, inertial.inertia.ixz, inertial.inertia.iyz];
+        let inertia = [
+            inertial.inertia.ixx,
+            inertial.inertia.iyy,
+            inertial.inertia.izz,
+            inertial.inertia.ixy,
+            inertial.inertia.ixz,
+            inertial.inertia.iyz,
+        ];
         let geom = |origin: &urdf_rs::Pose, g: &urdf_rs::Geometry, rgba: [f32; 4], what: &str| -> Result<GeomDesc> {
             Ok(GeomDesc {
                 shape: convert_shape(g).with_context(|| format!("link '{name}', {what}"))?,

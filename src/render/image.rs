@@ -12,7 +12,14 @@ pub fn tile_size(n: usize, cols: usize, width: usize, height: usize, scale: usiz
 /// Interleaved 8-bit RGB of views laid out on a grid of `cols` columns, each view (3, height,
 /// width) blown up to `scale` x `scale` pixels; unused cells stay black. `view(i)` gives view i's
 /// planes. Returns the pixels and the image's width and height.
-pub fn tile_rgb8<'a>(n: usize, cols: usize, width: usize, height: usize, scale: usize, view: impl Fn(usize) -> &'a [f32]) -> (Vec<u8>, usize, usize) {
+pub fn tile_rgb8<'a>(
+    n: usize,
+    cols: usize,
+    width: usize,
+    height: usize,
+    scale: usize,
+    view: impl Fn(usize) -> &'a [f32],
+) -> (Vec<u8>, usize, usize) {
     let plane = width * height;
     let (tw, th) = (width * scale, height * scale);
     let (w, h) = tile_size(n, cols, width, height, scale);

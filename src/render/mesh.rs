@@ -2,9 +2,9 @@
 //! frame, counter-clockwise seen from outside), built once per model: the robot's visual geoms and
 //! the task's box. The ground is drawn analytically by the rasterizer, not from triangles.
 
-use super::gpu::Tri;
+use crate::layout::model::{GEOM_BOX, GEOM_CAPSULE, GEOM_CYLINDER, GEOM_SPHERE, GEOM_VISUAL, Geom};
+use crate::layout::render::Tri;
 use crate::model::Model;
-use crate::model::gpu::{GEOM_BOX, GEOM_CAPSULE, GEOM_CYLINDER, GEOM_SPHERE, GEOM_VISUAL, Geom};
 use glam::DVec3;
 
 /// Segments around the axis of capsules, cylinders and spheres.

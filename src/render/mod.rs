@@ -1,5 +1,5 @@
 //! Rendering: cameras, the tessellated scene, and the dispatcher of shaders/raster.wgsl (twin:
-//! src/cpu/raster.rs). The rasterizer reads link poses from the kinematics buffers (xpos, xquat) and
+//! src/twin/raster.rs). The rasterizer reads link poses from the kinematics buffers (xpos, xquat) and
 //! the box's pose from box_pose, so the caller runs `sim.forward` (or `kinematics`) first.
 //!
 //! | buffer | shape                              | meaning                                   | unit |
@@ -14,18 +14,17 @@
 //! A set larger than the device's biggest buffer (128 MiB on lavapipe: 2048 stereo pairs of 64 x 64
 //! are 192 MiB) is split by environments into several images, one launch each.
 
-pub mod gpu;
 pub mod image;
 pub mod mesh;
 pub mod video;
 
 use crate::config::{CameraConfig, Config, RenderConfig};
 use crate::gpu::Gpu;
+use crate::layout::render::{self as layout, Camera, RasterOpt, TILE, Tri};
 use crate::sim::{Sim, State};
 use anyhow::{Result, bail};
 use burn::tensor::Tensor;
 use cubecl::server::Handle;
-use gpu::{Camera, RasterOpt, TILE, Tri};
 
 /// The scene's triangles on the GPU, and the options every view set shares.
 pub struct Renderer {
@@ -63,7 +62,16 @@ pub fn camera(c: &CameraConfig) -> Camera {
     let right = fwd.cross(c.up.into()).normalize();
     let up = right.cross(fwd);
     let f = 0.5 * c.height as f32 / (0.5 * c.fovy_deg.to_radians()).tan();
-    Camera { pos: c.pos, fx: f, right: right.into(), fy: f, up: up.into(), cx: 0.5 * c.width as f32, fwd: fwd.into(), cy: 0.5 * c.height as f32 }
+    Camera {
+        pos: c.pos,
+        fx: f,
+        right: right.into(),
+        fy: f,
+        up: up.into(),
+        cx: 0.5 * c.width as f32,
+        fwd: fwd.into(),
+        cy: 0.5 * c.height as f32,
+    }
 }
 
 impl Renderer {
@@ -71,12 +79,12 @@ impl Renderer {
     pub fn new(sim: &Sim, cfg: &Config) -> Result<Self> {
         let half = cfg.task.box_size.map(|x| 0.5 * x);
         let tris = mesh::scene(&sim.model, half, cfg.render.box_rgb);
-        if tris.len() > gpu::MAX_TRI {
-            bail!("{} triangles in the scene; the rasterizer holds at most {}", tris.len(), gpu::MAX_TRI);
+        if tris.len() > layout::MAX_TRI {
+            bail!("{} triangles in the scene; the rasterizer holds at most {}", tris.len(), layout::MAX_TRI);
         }
         let n_body = sim.model.n_body();
-        if n_body + 1 > 32 * gpu::MASK_WORDS {
-            bail!("{n_body} bodies; the rasterizer culls at most {} (the box included)", 32 * gpu::MASK_WORDS);
+        if n_body + 1 > 32 * layout::MASK_WORDS {
+            bail!("{n_body} bodies; the rasterizer culls at most {} (the box included)", 32 * layout::MASK_WORDS);
         }
         let mut radii = vec![0f32; n_body + 1];
         for t in &tris {
@@ -84,10 +92,17 @@ impl Renderer {
             radii[t.body as usize] = radii[t.body as usize].max(r);
         }
         let have = sim.gpu.limits.max_compute_workgroup_storage_size;
-        if have < gpu::WORKGROUP_BYTES {
-            bail!("the rasterizer needs {} bytes of workgroup memory; this device has {have}", gpu::WORKGROUP_BYTES);
+        if have < layout::WORKGROUP_BYTES {
+            bail!("the rasterizer needs {} bytes of workgroup memory; this device has {have}", layout::WORKGROUP_BYTES);
         }
-        Ok(Self { gpu: sim.gpu, tris_buf: sim.gpu.upload(&tris), radii: sim.gpu.upload(&radii), tris, n_body: n_body as u32, cfg: cfg.render.clone() })
+        Ok(Self {
+            gpu: sim.gpu,
+            tris_buf: sim.gpu.upload(&tris),
+            radii: sim.gpu.upload(&radii),
+            tris,
+            n_body: n_body as u32,
+            cfg: cfg.render.clone(),
+        })
     }
 
     /// The student's view set: each of `n_env` environments through every `render.cameras` camera.
@@ -97,7 +112,7 @@ impl Renderer {
 
     /// The scene camera's single view of environments 0 .. n_show on a grid.
     pub fn scene(&self, n_show: usize) -> Result<Views> {
-        self.views(&[self.cfg.scene_camera.clone()], n_show, n_show, None)
+        self.views(std::slice::from_ref(&self.cfg.scene_camera), n_show, n_show, None)
     }
 
     /// Views of `n_env` environments, `per_view` of them in each view, through each of `cams` (all
@@ -173,7 +188,11 @@ impl Renderer {
         let shown = v.launches.first().map_or(0, |l| l.opt.n_env as usize);
         assert!(shown <= s.n_env, "views of {shown} environments, but the state holds {}", s.n_env);
         for l in &v.launches {
-            self.gpu.launch_groups("raster", l.groups, &[&l.opt_buf, &v.cams_buf, &self.tris_buf, &s.xpos, &s.xquat, &s.box_pose, &l.image, &self.radii]);
+            self.gpu.launch_groups(
+                "raster",
+                l.groups,
+                &[&l.opt_buf, &v.cams_buf, &self.tris_buf, &s.xpos, &s.xquat, &s.box_pose, &l.image, &self.radii],
+            );
         }
     }
 

@@ -65,7 +65,8 @@ impl Video {
             .rate_control_mode(RateControlMode::Quality)
             .skip_frames(false)
             .intra_frame_period(IntraFramePeriod::from_num_frames((2.0 * fps).round().max(1.0) as u32));
-        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config).map_err(|e| anyhow::anyhow!("cannot start the H.264 encoder: {e}"))?;
+        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
+            .map_err(|e| anyhow::anyhow!("cannot start the H.264 encoder: {e}"))?;
         let file = File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
         let mp4 = Mp4Writer::write_start(
             BufWriter::new(file),
@@ -110,9 +111,16 @@ impl Video {
             }
         }
         if !self.track {
-            let (Some(seq_param_set), Some(pic_param_set)) = (sps, pps) else { bail!("the H.264 encoder's first frame has no parameter sets") };
+            let (Some(seq_param_set), Some(pic_param_set)) = (sps, pps) else {
+                bail!("the H.264 encoder's first frame has no parameter sets")
+            };
             let avc = AvcConfig { width: w as u16, height: h as u16, seq_param_set, pic_param_set };
-            self.mp4.add_track(&TrackConfig { track_type: TrackType::Video, timescale: TIMESCALE, language: "und".into(), media_conf: MediaConfig::AvcConfig(avc) })?;
+            self.mp4.add_track(&TrackConfig {
+                track_type: TrackType::Video,
+                timescale: TIMESCALE,
+                language: "und".into(),
+                media_conf: MediaConfig::AvcConfig(avc),
+            })?;
             self.track = true;
         }
         let start_time = self.frames * self.frame_ticks as u64;

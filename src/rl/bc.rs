@@ -12,13 +12,13 @@
 use super::nets::Mlp;
 use super::ppo::{adam, clip_grad_norm};
 use crate::config::{BcConfig, Config};
+use anyhow::{Context, Result, bail};
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::{relu, softmax};
-use anyhow::{Context, Result, bail};
 use burn::tensor::{DType, Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -40,7 +40,12 @@ impl Encoder {
         let convs = chans
             .windows(2)
             .enumerate()
-            .map(|(i, c)| Conv2dConfig::new([c[0], c[1]], [3, 3]).with_stride(if i == 0 { [1, 1] } else { [2, 2] }).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(dev))
+            .map(|(i, c)| {
+                Conv2dConfig::new([c[0], c[1]], [3, 3])
+                    .with_stride(if i == 0 { [1, 1] } else { [2, 2] })
+                    .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                    .init(dev)
+            })
             .collect();
         let norms = cfg.conv_channels.iter().map(|&c| BatchNormConfig::new(c).init(dev)).collect();
         let keypoint_gain = cfg.keypoints.then(|| Param::from_tensor(Tensor::ones([Self::channels(cfg)], dev)));
@@ -286,7 +291,14 @@ impl Buffer {
     /// Writes the buffer to `path` (in the layout of checkpoints: a JSON header, then the tensors' raw
     /// bytes, then a checksum), so that a resumed run keeps its experience.
     pub fn save(&self, path: &Path, iteration: usize) -> Result<()> {
-        let h = BufferHeader { capacity: self.capacity, image: self.image, dtype: format!("{:?}", self.dtype), len: self.len, next: self.next, iteration };
+        let h = BufferHeader {
+            capacity: self.capacity,
+            image: self.image,
+            dtype: format!("{:?}", self.dtype),
+            len: self.len,
+            next: self.next,
+            iteration,
+        };
         let raw = |t: &Tensor<2>| t.clone().into_data().into_bytes();
         let (header, tensors) = (serde_json::to_vec(&h)?, [raw(&self.images), raw(&self.hand), raw(&self.box_pose), raw(&self.teacher)]);
         let blocks: Vec<&[u8]> = std::iter::once(header.as_slice()).chain(tensors.iter().map(|b| &b[..])).collect();
@@ -301,7 +313,17 @@ impl Buffer {
         let h: BufferHeader = serde_json::from_slice(&b[0]).with_context(|| format!("{file}: bad header"))?;
         let want = (self.capacity, self.image, format!("{:?}", self.dtype));
         if (h.capacity, h.image, h.dtype.clone()) != want || h.len > h.capacity || h.next >= h.capacity {
-            bail!("{file} holds {} of {} samples of {:?} {} images (next {}); this run's buffer is {} samples of {:?} {}", h.len, h.capacity, h.image, h.dtype, h.next, want.0, want.1, want.2);
+            bail!(
+                "{file} holds {} of {} samples of {:?} {} images (next {}); this run's buffer is {} samples of {:?} {}",
+                h.len,
+                h.capacity,
+                h.image,
+                h.dtype,
+                h.next,
+                want.0,
+                want.1,
+                want.2
+            );
         }
         let dev = self.hand.device();
         let mut tensor = |w: usize, dtype: DType| -> Result<Tensor<2>> {
@@ -322,7 +344,12 @@ impl Buffer {
         let b = idx.dims()[0];
         let [c, h, w] = self.image;
         let pick = |t: &Tensor<2>| t.clone().select(0, idx.clone());
-        Batch { images: pick(&self.images).cast(DType::F32).reshape([b, c, h, w]), hand: pick(&self.hand), box_pose: pick(&self.box_pose), teacher: pick(&self.teacher) }
+        Batch {
+            images: pick(&self.images).cast(DType::F32).reshape([b, c, h, w]),
+            hand: pick(&self.hand),
+            box_pose: pick(&self.box_pose),
+            teacher: pick(&self.teacher),
+        }
     }
 }
 
@@ -547,7 +574,12 @@ impl Bc {
             ema.update(&self.model);
         }
         // a device that fails (lavapipe runs out of buffer room on large mini-batches) is an error, not a panic
-        let read = |t: Tensor<1>| t.detach().without_autodiff().try_into_scalar::<f32>().map_err(|e| anyhow::anyhow!("the networks' device failed during the student's update: {e:?}"));
+        let read = |t: Tensor<1>| {
+            t.detach()
+                .without_autodiff()
+                .try_into_scalar::<f32>()
+                .map_err(|e| anyhow::anyhow!("the networks' device failed during the student's update: {e:?}"))
+        };
         Ok(BcStats { action_loss: read(action_loss)?, pose_loss: read(pose)?, forward_s })
     }
 
@@ -557,7 +589,12 @@ impl Bc {
         let out = self.model.forward(images.autodiff(), ad(hand));
         let action_loss = (out.action - ad(teacher)).square().mean();
         let target = ad(box_pose);
-        let pose = out.pose.into_iter().map(|p| pose_loss(p, target.clone(), self.pose_scale)).reduce(|a, b| a + b).expect("one estimate at least");
+        let pose = out
+            .pose
+            .into_iter()
+            .map(|p| pose_loss(p, target.clone(), self.pose_scale))
+            .reduce(|a, b| a + b)
+            .expect("one estimate at least");
         (action_loss, pose)
     }
 }
@@ -571,13 +608,21 @@ mod tests {
     /// beta off their defaults when `custom`, so that a ReLU cuts some outputs and not others) and
     /// checks the outputs, the input, gamma and beta gradients and both running statistics agree
     /// within `tol` (|a - b| < tol (1 + |b|)); returns the reference's output.
-    fn compare_norms(shape: [usize; 4], custom: bool, tol: f32, ours: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>, reference: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>) -> Vec<f32> {
+    fn compare_norms(
+        shape: [usize; 4],
+        custom: bool,
+        tol: f32,
+        ours: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>,
+        reference: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>,
+    ) -> Vec<f32> {
         let dev = Device::flex().autodiff();
         let c = shape[1];
         let init = || {
             let mut b = BatchNormConfig::new(c).init(&dev);
             if custom {
-                let param = |f: fn(f32) -> f32| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| f(i as f32)).collect::<Vec<_>>(), [c]), &dev).require_grad();
+                let param = |f: fn(f32) -> f32| {
+                    Tensor::<1>::from_data(TensorData::new((0..c).map(|i| f(i as f32)).collect::<Vec<_>>(), [c]), &dev).require_grad()
+                };
                 b.gamma = b.gamma.map(|_| param(|i| 0.5 + i * 0.3));
                 b.beta = b.beta.map(|_| param(|i| i * 0.2 - 0.3));
             }
@@ -599,8 +644,16 @@ mod tests {
         close(vals(a_norm.gamma.val().grad(&ga).unwrap()), vals(b_norm.gamma.val().grad(&gb).unwrap()), "gamma gradient");
         close(vals(a_norm.beta.val().grad(&ga).unwrap()), vals(b_norm.beta.val().grad(&gb).unwrap()), "beta gradient");
         // value_sync: `value()` gives what the state held before this thread's updates.
-        close(vals(a_norm.running_mean.value_sync().without_autodiff()), vals(b_norm.running_mean.value_sync().without_autodiff()), "running mean");
-        close(vals(a_norm.running_var.value_sync().without_autodiff()), vals(b_norm.running_var.value_sync().without_autodiff()), "running variance");
+        close(
+            vals(a_norm.running_mean.value_sync().without_autodiff()),
+            vals(b_norm.running_mean.value_sync().without_autodiff()),
+            "running mean",
+        );
+        close(
+            vals(a_norm.running_var.value_sync().without_autodiff()),
+            vals(b_norm.running_var.value_sync().without_autodiff()),
+            "running variance",
+        );
         out
     }
 
@@ -688,7 +741,14 @@ mod tests {
         let out = s.forward(Tensor::random([2, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([2, 7], &dev));
         assert_eq!(out.action.dims(), [2, 6]);
         // the gains learn: one update moves them off 1
-        let small = BcConfig { keypoints: true, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ..BcConfig::default() };
+        let small = BcConfig {
+            keypoints: true,
+            conv_channels: vec![4, 4],
+            fusion: 16,
+            action_hidden: vec![16],
+            pose_hidden: vec![8],
+            ..BcConfig::default()
+        };
         let mut bc = bc_of(&small, &dev);
         let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
         bc.update(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6])).unwrap();
@@ -699,7 +759,17 @@ mod tests {
     /// A small student without dropout or keypoints: 4 channels pooled to 4 x 4, so 64 features a
     /// view, fused to 16.
     fn small_student(pose_weight: f32, stereo_pose: bool) -> BcConfig {
-        BcConfig { pose_weight, stereo_pose, keypoints: false, conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], dropout: 0.0, ..BcConfig::default() }
+        BcConfig {
+            pose_weight,
+            stereo_pose,
+            keypoints: false,
+            conv_channels: vec![4, 4],
+            fusion: 16,
+            action_hidden: vec![16],
+            pose_hidden: vec![8],
+            dropout: 0.0,
+            ..BcConfig::default()
+        }
     }
 
     /// How far (max |change|) one update on random data moves the pose head's outputs on a probe.
@@ -732,7 +802,8 @@ mod tests {
             let dev = Device::flex().autodiff();
             let bc = bc_of(&small_student(1.0, stereo), &dev);
             let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
-            let (_, pose) = bc.losses(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6]));
+            let (_, pose) =
+                bc.losses(Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), r([4, 7]), r([4, 7]), r([4, 6]));
             let grads = pose.backward();
             bc.model.fusion.weight.grad(&grads).map_or(0.0, |g| vals(g.abs().max()).into_iter().fold(0f32, f32::max))
         };
@@ -765,7 +836,9 @@ mod tests {
     #[test]
     fn the_box_estimate_averages_the_views_and_agrees_on_one_quaternion_sign() {
         let close = |a: Vec<f32>, b: &[f32]| assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6), "{a:?} != {b:?}");
-        let est = |l: &[f32], r: &[f32]| vals(StudentOut { action: t2(&[0.0; 6], [1, 6]), pose: vec![t2(l, [1, 7]), t2(r, [1, 7])] }.box_estimate());
+        let est = |l: &[f32], r: &[f32]| {
+            vals(StudentOut { action: t2(&[0.0; 6], [1, 6]), pose: vec![t2(l, [1, 7]), t2(r, [1, 7])] }.box_estimate())
+        };
         // the same rotation from both views, of other signs and norms: the positions' mean, that
         // rotation as a unit quaternion with x >= 0
         let (c, s) = (0.3f32.cos(), 0.3f32.sin());
@@ -773,7 +846,10 @@ mod tests {
         close(est(&[0.4, 0.1, 0.03, 0.0, 2.0 * c, 2.0 * s, 0.0], &[0.42, 0.08, 0.05, 0.0, -0.5 * c, -0.5 * s, 0.0]), &want);
         close(est(&[0.4, 0.1, 0.03, 0.0, -c, -s, 0.0], &[0.42, 0.08, 0.05, 0.0, -3.0 * c, -3.0 * s, 0.0]), &want);
         // two rotations about z, 0.6 rad apart, of opposite signs: the one halfway
-        close(est(&[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0, -(0.6f32.cos()), -(0.6f32.sin()), 0.0]), &[0.0, 0.0, 0.0, 0.0, c, s, 0.0]);
+        close(
+            est(&[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0, -(0.6f32.cos()), -(0.6f32.sin()), 0.0]),
+            &[0.0, 0.0, 0.0, 0.0, c, s, 0.0],
+        );
     }
 
     #[test]
@@ -782,7 +858,8 @@ mod tests {
         let flipped = t2(&[0.4, 0.1, 0.03, 0.0, -2.0, 0.0, 0.0], [1, 7]);
         assert!(vals(pose_loss(flipped, target.clone(), PoseScale::METRES))[0].abs() < 1e-6);
         // 0.1 m off in x and a quarter turn about z: 0.01 / 3 + 1 - cos(pi / 4)
-        let off = t2(&[0.5, 0.1, 0.03, 0.0, 0.7071068, 0.7071068, 0.0], [1, 7]);
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let off = t2(&[0.5, 0.1, 0.03, 0.0, h, h, 0.0], [1, 7]);
         let want = 0.01 / 3.0 + 1.0 - std::f32::consts::FRAC_1_SQRT_2;
         assert!((vals(pose_loss(off, target, PoseScale::METRES))[0] - want).abs() < 1e-5);
     }
@@ -806,7 +883,7 @@ mod tests {
         // (0, 1, 0, 0) turned about world z by yaw: (0, c, s, 0)
         let off = t2(&[0.42, 0.11, 0.025, 0.0, c, sn, 0.0], [1, 7]);
         let got = vals(pose_loss(off, target, s))[0];
-        assert!((got - 1.011600).abs() < 1e-4, "{got}");
+        assert!((got - 1.0116).abs() < 1e-4, "{got}");
     }
 
     #[test]
@@ -824,10 +901,8 @@ mod tests {
     fn near_box_counts_the_hands_within_near_box_of_the_box() {
         // the box at (0.5, 0, 0.03); hands 0.15 m above it, 0.25 m to its side, and 0.19 m off in 3d
         let box_pose = t2(&[0.5, 0.0, 0.03, 1.0, 0.0, 0.0, 0.0].repeat(3), [3, 7]);
-        let hand = t2(
-            &[0.5, 0.0, 0.18, 0.0, 1.0, 0.0, 0.0, 0.75, 0.0, 0.03, 0.0, 1.0, 0.0, 0.0, 0.61, 0.11, 0.13, 0.0, 1.0, 0.0, 0.0],
-            [3, 7],
-        );
+        let hand =
+            t2(&[0.5, 0.0, 0.18, 0.0, 1.0, 0.0, 0.0, 0.75, 0.0, 0.03, 0.0, 1.0, 0.0, 0.0, 0.61, 0.11, 0.13, 0.0, 1.0, 0.0, 0.0], [3, 7]);
         // the third: (0.11, 0.11, 0.10) is 0.185 m
         assert_eq!(vals(hand_near_box(hand, box_pose)), vec![1.0, 0.0, 1.0]);
     }
@@ -835,7 +910,12 @@ mod tests {
     /// A step of `n` environments whose every number is `v`.
     fn step(n: usize, v: f32) -> Batch {
         let dev = Device::flex();
-        Batch { images: Tensor::full([n, 6, 4, 4], v, &dev), hand: Tensor::full([n, 7], v, &dev), box_pose: Tensor::full([n, 7], v, &dev), teacher: Tensor::full([n, 6], v, &dev) }
+        Batch {
+            images: Tensor::full([n, 6, 4, 4], v, &dev),
+            hand: Tensor::full([n, 7], v, &dev),
+            box_pose: Tensor::full([n, 7], v, &dev),
+            teacher: Tensor::full([n, 6], v, &dev),
+        }
     }
 
     #[test]
@@ -852,7 +932,9 @@ mod tests {
         assert_eq!((back.len, back.next), (buf.len, buf.next));
         let idx = || Tensor::from_data(TensorData::new((0..6i64).collect::<Vec<_>>(), [6]), &dev);
         let (a, b) = (buf.batch(idx()), back.batch(idx()));
-        for (x, y) in [(a.images.reshape([6, 96]), b.images.reshape([6, 96])), (a.hand, b.hand), (a.box_pose, b.box_pose), (a.teacher, b.teacher)] {
+        for (x, y) in
+            [(a.images.reshape([6, 96]), b.images.reshape([6, 96])), (a.hand, b.hand), (a.box_pose, b.box_pose), (a.teacher, b.teacher)]
+        {
             assert_eq!(x.into_data().try_to_vec::<f32>().unwrap(), y.into_data().try_to_vec::<f32>().unwrap());
         }
         let err = format!("{:#}", Buffer::new(8, [6, 4, 4], &dev).load(&path).unwrap_err());
@@ -894,7 +976,14 @@ mod tests {
     fn the_moving_average_follows_the_trained_weights_and_batch_statistics() {
         let dev = Device::flex();
         dev.seed(5);
-        let cfg = BcConfig { conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ema_decay: 0.5, ..BcConfig::default() };
+        let cfg = BcConfig {
+            conv_channels: vec![4, 4],
+            fusion: 16,
+            action_hidden: vec![16],
+            pose_hidden: vec![8],
+            ema_decay: 0.5,
+            ..BcConfig::default()
+        };
         let mut bc = bc_of(&cfg, &dev);
         let r = |shape: [usize; 2]| Tensor::<2>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
         let mut avg = watched(&bc.model.valid());
@@ -934,7 +1023,12 @@ mod tests {
         for _ in 0..2 {
             let r = |shape: [usize; 2], lo: f32| Tensor::<2>::random(shape, Distribution::Uniform(lo as f64, 1.0), &dev);
             let box_pose = r([4, 7], 0.0) * span.clone() + lo.clone();
-            buf.push(Batch { images: Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), hand: r([4, 7], -1.0), box_pose, teacher: r([4, 6], -1.0) });
+            buf.push(Batch {
+                images: Tensor::random([4, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev),
+                hand: r([4, 7], -1.0),
+                box_pose,
+                teacher: r([4, 6], -1.0),
+            });
         }
         let all = Tensor::from_data(TensorData::new((0..8i64).collect::<Vec<_>>(), [8]), &dev);
         let losses: Vec<f32> = (0..100)

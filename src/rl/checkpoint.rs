@@ -48,7 +48,13 @@ pub fn save(path: &Path, ppo: &Ppo, iteration: usize, num_obs: usize, num_action
 
 /// Writes `header`, `model`, the optimizer `opt` and, where `model` is their moving average, the
 /// `trained` weights training continues from, atomically (temporary file, then rename).
-pub fn write<M: Module>(path: &Path, header: &impl Serialize, model: M, opt: &burn::optim::ModuleOptimizer, trained: Option<M>) -> Result<()> {
+pub fn write<M: Module>(
+    path: &Path,
+    header: &impl Serialize,
+    model: M,
+    opt: &burn::optim::ModuleOptimizer,
+    trained: Option<M>,
+) -> Result<()> {
     let record = |m: M| m.into_record().into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the networks: {e:?}"));
     let (header, model, trained) = (serde_json::to_vec(header)?, record(model)?, trained.map(record).transpose()?);
     let optim = opt.into_bytes().map_err(|e| anyhow::anyhow!("cannot serialise the optimizer: {e:?}"))?;
@@ -83,7 +89,10 @@ pub(crate) fn read_file(path: &Path, magic: &[u8; 8], counts: std::ops::RangeInc
     let mut blocks = Vec::new();
     // a block's length takes 8 bytes, the checksum 4: more than 4 bytes left is another block
     while data.len() - at > 4 {
-        let len = data.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).with_context(|| format!("{file} is truncated"))?;
+        let len = data
+            .get(at..at + 8)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize)
+            .with_context(|| format!("{file} is truncated"))?;
         blocks.push(data.get(at + 8..at.saturating_add(8).saturating_add(len)).with_context(|| format!("{file} is truncated"))?.to_vec());
         at += 8 + len;
     }
@@ -113,7 +122,8 @@ pub struct Blocks<H> {
 pub fn read_blocks<H: serde::de::DeserializeOwned>(path: &Path) -> Result<Blocks<H>> {
     let file = path.display();
     let mut blocks = read_file(path, MAGIC, 3..=4)?.into_iter();
-    let header: H = serde_json::from_slice(&blocks.next().unwrap()).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
+    let header: H =
+        serde_json::from_slice(&blocks.next().unwrap()).with_context(|| format!("{file}: bad header (not a checkpoint of this kind?)"))?;
     let (model, optim, trained) = (blocks.next().unwrap(), blocks.next().unwrap(), blocks.next());
     Ok(Blocks { header, model, optim, trained })
 }
@@ -126,7 +136,14 @@ fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Res
     if (header.num_obs, header.num_actions, &header.actor_hidden, &header.critic_hidden) != (num_obs, num_actions, actor, critic) {
         bail!(
             "{file} holds networks for {} observations -> {} actions with actor {:?} and critic {:?}; this configuration asks for {} -> {} with actor {:?} and critic {:?}",
-            header.num_obs, header.num_actions, header.actor_hidden, header.critic_hidden, num_obs, num_actions, actor, critic
+            header.num_obs,
+            header.num_actions,
+            header.actor_hidden,
+            header.critic_hidden,
+            num_obs,
+            num_actions,
+            actor,
+            critic
         );
     }
     Ok(b)
@@ -135,7 +152,8 @@ fn read(path: &Path, cfg: &PpoConfig, num_obs: usize, num_actions: usize) -> Res
 /// Loads a module record's bytes into `model`.
 pub fn load_record<M: Module>(path: &Path, model: M, bytes: Vec<u8>) -> Result<M> {
     let file = path.display();
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;
+    let record =
+        ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{file}: bad network record: {e:?}"))?;
     model.try_load_record(record).map_err(|e| anyhow::anyhow!("{file}: networks do not fit: {e:?}"))
 }
 

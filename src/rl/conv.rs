@@ -13,14 +13,14 @@
 //! | out    | (n, co, ho, wo)           | ho = (h - 1) / stride + 1, likewise wo  |
 //! | col    | (9 c, ho wo) per image    | im2col: row c 9 + ky 3 + kx             |
 
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::autodiff::NodeId;
 use burn::backend::flex::{FlexTensor, Layout};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::TensorMetadata;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::tensor::{DType, Device, Shape, Tensor};
 use rayon::prelude::*;
@@ -151,7 +151,15 @@ impl Dims {
 
 /// dst (m, n) = a (m, k) b (k, n) [+ dst], every matrix given by its row and column strides.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], a: (&[f32], isize, isize), b: (&[f32], isize, isize), accumulate: bool) {
+pub(super) fn matmul(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    a: (&[f32], isize, isize),
+    b: (&[f32], isize, isize),
+    accumulate: bool,
+) {
     let (a, a_rs, a_cs) = a;
     let (b, b_rs, b_cs) = b;
     // Bounds: the last element each operand touches lies inside it.

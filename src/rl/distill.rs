@@ -68,8 +68,22 @@ pub fn read(path: &Path, cfg: &BcConfig, image: [usize; 3]) -> Result<Blocks<Hea
         bail!(
             "{} holds a student for images {:?}, conv {:?}, pool {}, keypoints {}, fusion {}, action head {:?}, pose head {:?} (stereo {}); this configuration asks for images {:?}, conv {:?}, pool {}, keypoints {}, fusion {}, action head {:?}, pose head {:?} (stereo {})",
             path.display(),
-            b.header.image, b.header.conv_channels, b.header.pool, b.header.keypoints, b.header.fusion, b.header.action_hidden, b.header.pose_hidden, b.header.stereo_pose,
-            want.image, want.conv_channels, want.pool, want.keypoints, want.fusion, want.action_hidden, want.pose_hidden, want.stereo_pose
+            b.header.image,
+            b.header.conv_channels,
+            b.header.pool,
+            b.header.keypoints,
+            b.header.fusion,
+            b.header.action_hidden,
+            b.header.pose_hidden,
+            b.header.stereo_pose,
+            want.image,
+            want.conv_channels,
+            want.pool,
+            want.keypoints,
+            want.fusion,
+            want.action_hidden,
+            want.pose_hidden,
+            want.stereo_pose
         );
     }
     Ok(b)
@@ -202,7 +216,10 @@ impl<E: VisionEnv> Distiller<E> {
             let act = self.teacher.forward(obs);
             obs = keep(self.env.step(act.to_device(&self.env_device))?.obs.policy()?, &nn);
         }
-        log.note(&format!("spread the environments over their episodes: the teacher acted alone for {steps} steps ({:.1} s)", t0.elapsed().as_secs_f64()));
+        log.note(&format!(
+            "spread the environments over their episodes: the teacher acted alone for {steps} steps ({:.1} s)",
+            t0.elapsed().as_secs_f64()
+        ));
         Ok(obs)
     }
 
@@ -275,7 +292,7 @@ impl<E: VisionEnv> Distiller<E> {
             self.update_per_sample += (update / passes - self.update_per_sample) / done;
             let eta = self.eta(start, until);
 
-            if self.iteration % cfg.log_interval == 0 || self.iteration == start + 1 || self.iteration == until {
+            if self.iteration.is_multiple_of(cfg.log_interval) || self.iteration == start + 1 || self.iteration == until {
                 let it = self.iteration as i64;
                 let w = std::mem::take(&mut self.window);
                 let t = &mut self.writer;

@@ -29,10 +29,16 @@ pub fn load_rsl_rl(path: &Path, mut model: ActorCritic) -> Result<ActorCritic> {
         .with_key_remapping(r"^(model_state_dict\.std|actor_state_dict\.distribution\.std_param)$", "std")
         .allow_partial(true)
         .validate(false);
-    let result = model.load_from(&mut store).map_err(|e| anyhow::anyhow!("{file} is not a readable PyTorch checkpoint: {}", first_line(&e.to_string())))?;
+    let result = model
+        .load_from(&mut store)
+        .map_err(|e| anyhow::anyhow!("{file} is not a readable PyTorch checkpoint: {}", first_line(&e.to_string())))?;
     if !result.errors.is_empty() {
         let errors: Vec<String> = result.errors.iter().map(|e| first_line(&e.to_string())).collect();
-        bail!("{file} holds an actor of another architecture than this configuration's {:?} hidden layers: {}", model.actor.hidden(), errors.join("; "));
+        bail!(
+            "{file} holds an actor of another architecture than this configuration's {:?} hidden layers: {}",
+            model.actor.hidden(),
+            errors.join("; ")
+        );
     }
     let missing: Vec<&str> = result.missing.iter().map(|(path, _)| path.as_str()).filter(|p| !p.starts_with("critic.")).collect();
     if !missing.is_empty() {

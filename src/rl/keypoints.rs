@@ -29,7 +29,8 @@ pub trait KeypointsBackend: Backend {
     /// (n, c, h, w) maps and (c) gains -> (n, 2 c) expected positions.
     fn keypoints(x: FloatTensor<Self>, gain: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The gradients of x and of the gains, given the positions'.
-    fn keypoints_backward(x: FloatTensor<Self>, gain: FloatTensor<Self>, grad: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>);
+    fn keypoints_backward(x: FloatTensor<Self>, gain: FloatTensor<Self>, grad: FloatTensor<Self>)
+    -> (FloatTensor<Self>, FloatTensor<Self>);
 }
 
 /// The keypoints of Flex tensors; differentiable with respect to x and the gains.
@@ -156,7 +157,11 @@ impl<B: Backend + KeypointsBackend, C: CheckpointStrategy> KeypointsBackend for 
     }
 
     // Gradients of gradients are never asked for: the inner backend on constants.
-    fn keypoints_backward(x: FloatTensor<Self>, gain: FloatTensor<Self>, grad: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>) {
+    fn keypoints_backward(
+        x: FloatTensor<Self>,
+        gain: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         let (dx, dgain) = B::keypoints_backward(Self::inner(x), Self::inner(gain), Self::inner(grad));
         (Self::from_inner(dx), Self::from_inner(dgain))
     }

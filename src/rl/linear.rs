@@ -45,7 +45,12 @@ pub trait DenseBackend: Backend {
 /// `layer` applied to x (n, k), then ReLU where `relu`: our op on Flex, Burn's elsewhere.
 pub fn dense(layer: &Linear, x: Tensor<2>, relu: bool) -> Tensor<2> {
     match (&layer.bias, on_flex(&x.device())) {
-        (Some(b), true) => Tensor::from_dispatch(<Dispatch as DenseBackend>::dense(x.into_dispatch(), layer.weight.val().into_dispatch(), b.val().into_dispatch(), relu)),
+        (Some(b), true) => Tensor::from_dispatch(<Dispatch as DenseBackend>::dense(
+            x.into_dispatch(),
+            layer.weight.val().into_dispatch(),
+            b.val().into_dispatch(),
+            relu,
+        )),
         _ => {
             let y = layer.forward(x);
             if relu { activation::relu(y) } else { y }
@@ -76,12 +81,23 @@ impl DenseBackend for Flex {
         tensor(y, &[n, o])
     }
 
-    fn dense_backward(x: FlexTensor, weight: FlexTensor, y: FlexTensor, grad: FlexTensor, relu: bool, input_grad: bool) -> (FlexTensor, FlexTensor, FlexTensor) {
+    fn dense_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        y: FlexTensor,
+        grad: FlexTensor,
+        relu: bool,
+        input_grad: bool,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
         let ((xs, x), (ws, w), (_, y), (_, g)) = (values(&x), values(&weight), values(&y), values(&grad));
         let (n, k, o) = (xs[0], xs[1], ws[1]);
         let mut dx = vec![0f32; if input_grad { n * k } else { 0 }];
         let per_lane = n.div_ceil(ROWS).div_ceil(LANES).max(1);
-        let lanes: Vec<Option<&mut [f32]>> = if input_grad { dx.chunks_mut(per_lane * ROWS * k).map(Some).collect() } else { (0..n.div_ceil(per_lane * ROWS)).map(|_| None).collect() };
+        let lanes: Vec<Option<&mut [f32]>> = if input_grad {
+            dx.chunks_mut(per_lane * ROWS * k).map(Some).collect()
+        } else {
+            (0..n.div_ceil(per_lane * ROWS)).map(|_| None).collect()
+        };
         let partial: Vec<(Vec<f32>, Vec<f32>)> = lanes
             .into_par_iter()
             .enumerate()

@@ -29,7 +29,12 @@ use super::conv::{tensor, values};
 #[backend_extension(Flex, Autodiff)]
 pub trait BnReluBackend: Backend {
     /// (y, batch mean, batch variance).
-    fn bn_relu(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>, eps: f32) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+    fn bn_relu(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f32,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
     /// The gradients of x, gamma and beta given y's, from the forward's inputs and statistics.
     #[allow(clippy::too_many_arguments)]
     fn bn_relu_backward(
@@ -120,8 +125,17 @@ impl BnReluBackend for Flex {
         (tensor(y, &xs), tensor(mean, &[c]), tensor(var, &[c]))
     }
 
-    fn bn_relu_backward(x: FlexTensor, gamma: FlexTensor, beta: FlexTensor, mean: FlexTensor, var: FlexTensor, grad: FlexTensor, eps: f32) -> (FlexTensor, FlexTensor, FlexTensor) {
-        let ((xs, x), (_, g), (_, b), (_, mu), (_, var), (_, dy)) = (values(&x), values(&gamma), values(&beta), values(&mean), values(&var), values(&grad));
+    fn bn_relu_backward(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        mean: FlexTensor,
+        var: FlexTensor,
+        grad: FlexTensor,
+        eps: f32,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let ((xs, x), (_, g), (_, b), (_, mu), (_, var), (_, dy)) =
+            (values(&x), values(&gamma), values(&beta), values(&mean), values(&var), values(&grad));
         let (n, c, p) = (xs[0], xs[1], xs[2] * xs[3]);
         let inv: Vec<f32> = (0..c).map(|ch| 1.0 / (var[ch] + eps).sqrt()).collect();
         // Per element: the normalised input h, and the output's gradient d where ReLU passed it.
@@ -185,12 +199,24 @@ impl<B: Backend + BnReluBackend> Backward<B, 3> for BnReluNode {
 }
 
 impl<B: Backend + BnReluBackend, C: CheckpointStrategy> BnReluBackend for Autodiff<B, C> {
-    fn bn_relu(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>, eps: f32) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+    fn bn_relu(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f32,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
         let (inner_x, inner_g, inner_b) = (x.primitive().clone(), gamma.primitive().clone(), beta.primitive().clone());
         let (y, mean, var) = B::bn_relu(inner_x, inner_g, inner_b, eps);
         let y = match BnReluNode.prepare::<C>([x.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
             OpsKind::Tracked(mut prep) => {
-                let state = NodeState { x: prep.checkpoint(&x), gamma: prep.checkpoint(&gamma), beta: prep.checkpoint(&beta), mean: mean.clone(), var: var.clone(), eps };
+                let state = NodeState {
+                    x: prep.checkpoint(&x),
+                    gamma: prep.checkpoint(&gamma),
+                    beta: prep.checkpoint(&beta),
+                    mean: mean.clone(),
+                    var: var.clone(),
+                    eps,
+                };
                 prep.finish(state, y)
             }
             OpsKind::UnTracked(prep) => prep.finish(y),

@@ -61,7 +61,14 @@ impl Ppo {
     pub fn new(cfg: &PpoConfig, num_obs: usize, num_actions: usize, device: &Device, seed: u64) -> Self {
         let ad = device.clone().autodiff();
         let model = ActorCritic::new(num_obs, num_actions, &cfg.actor_hidden, &cfg.critic_hidden, cfg.init_std, &ad);
-        Self { cfg: cfg.clone(), model, opt: adam().init(), lr: cfg.learning_rate, device: device.clone(), rng: seed ^ 0x9E37_79B9_7F4A_7C15 }
+        Self {
+            cfg: cfg.clone(),
+            model,
+            opt: adam().init(),
+            lr: cfg.learning_rate,
+            device: device.clone(),
+            rng: seed ^ 0x9E37_79B9_7F4A_7C15,
+        }
     }
 
     /// Samples actions from the policy for `obs` (on `device`), without building a graph.
@@ -95,7 +102,8 @@ impl Ppo {
                 let idx = perm.clone().slice([b * batch..(b + 1) * batch]);
                 let pick2 = |t: &Tensor<2>| t.clone().select(0, idx.clone());
                 let pick1 = |t: &Tensor<1>| t.clone().select(0, idx.clone());
-                let (o, a, olp, ov, om, ret, adv) = (pick2(&obs), pick2(&actions), pick1(&old_lp), pick1(&old_v), pick2(&old_mean), pick1(&returns), pick1(&advantages));
+                let (o, a, olp, ov, om, ret, adv) =
+                    (pick2(&obs), pick2(&actions), pick1(&old_lp), pick1(&old_v), pick2(&old_mean), pick1(&returns), pick1(&advantages));
 
                 let (mean, std) = self.model.policy(o.clone());
                 let kl = kl_mean(om, old_std.clone(), mean.clone().detach(), std.clone().detach()).into_scalar::<f32>();
@@ -130,7 +138,6 @@ impl Ppo {
         let [vl, sl, en] = sums;
         UpdateStats { value_loss: read(vl), surrogate_loss: read(sl), entropy: read(en), kl: kl_sum / updates }
     }
-
 }
 
 /// A random permutation of 0..n (Fisher-Yates on the splitmix64 stream `rng`), as indices on `device`.
@@ -147,7 +154,14 @@ pub(crate) fn permutation(rng: &mut u64, n: usize, device: &Device) -> Tensor<1,
 }
 
 /// Generalised advantage estimation over a rollout (rsl_rl's): returns and advantages per step.
-pub fn gae(rewards: &[Tensor<1>], values: &[Tensor<1>], dones: &[Tensor<1>], last_values: Tensor<1>, gamma: f32, lam: f32) -> (Vec<Tensor<1>>, Vec<Tensor<1>>) {
+pub fn gae(
+    rewards: &[Tensor<1>],
+    values: &[Tensor<1>],
+    dones: &[Tensor<1>],
+    last_values: Tensor<1>,
+    gamma: f32,
+    lam: f32,
+) -> (Vec<Tensor<1>>, Vec<Tensor<1>>) {
     let t = rewards.len();
     let (mut returns, mut advantages) = (vec![None; t], vec![None; t]);
     let mut adv = last_values.clone().zeros_like();

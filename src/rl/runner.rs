@@ -77,9 +77,16 @@ impl<F: FnMut(&str)> Report for F {
 
 /// The end of a training iteration: a checkpoint every `interval` iterations, at `until` and after
 /// Ctrl-C (`stop`); true when the loop must stop.
-pub(crate) fn save_or_stop(iteration: usize, until: usize, interval: usize, stop: &AtomicBool, save: impl FnOnce() -> Result<PathBuf>, log: &mut impl Report) -> Result<bool> {
+pub(crate) fn save_or_stop(
+    iteration: usize,
+    until: usize,
+    interval: usize,
+    stop: &AtomicBool,
+    save: impl FnOnce() -> Result<PathBuf>,
+    log: &mut impl Report,
+) -> Result<bool> {
     let stopping = stop.load(Ordering::SeqCst);
-    if iteration % interval == 0 || iteration == until || stopping {
+    if iteration.is_multiple_of(interval) || iteration == until || stopping {
         let p = save()?;
         log.note(&format!("saved {}", p.display()));
     }
@@ -91,10 +98,26 @@ pub(crate) fn save_or_stop(iteration: usize, until: usize, interval: usize, stop
 
 impl<E: VecEnv> Runner<E> {
     pub fn new(env: E, ppo: Ppo, log_dir: PathBuf, env_device: Device) -> Result<Self> {
-        let num_obs = env.obs_groups().iter().find(|(g, _)| *g == "policy").map(|(_, n)| *n).context("the environment has no \"policy\" observations")?;
+        let num_obs = env
+            .obs_groups()
+            .iter()
+            .find(|(g, _)| *g == "policy")
+            .map(|(_, n)| *n)
+            .context("the environment has no \"policy\" observations")?;
         std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
         let writer = EventWriter::create(&log_dir)?;
-        Ok(Self { env, ppo, log_dir, iteration: 0, writer, env_device, num_obs, total_steps: 0, total_time: 0.0, stop: Arc::new(AtomicBool::new(false)) })
+        Ok(Self {
+            env,
+            ppo,
+            log_dir,
+            iteration: 0,
+            writer,
+            env_device,
+            num_obs,
+            total_steps: 0,
+            total_time: 0.0,
+            stop: Arc::new(AtomicBool::new(false)),
+        })
     }
 
     /// Loads the newest checkpoint in the log folder; returns its path.
@@ -197,14 +220,7 @@ impl<E: VecEnv> Runner<E> {
         w.flush()?;
         Ok(format!(
             "{:.0} steps/s | collect {:.2}s learn {:.2}s{} | value {:.4} surrogate {:.4} | std {:.3} | lr {:.1e}",
-            fps,
-            collection,
-            learning,
-            episode,
-            s.value_loss,
-            s.surrogate_loss,
-            mean_std,
-            self.ppo.lr,
+            fps, collection, learning, episode, s.value_loss, s.surrogate_loss, mean_std, self.ppo.lr,
         ))
     }
 }

@@ -109,7 +109,9 @@ pub fn read_scalars(path: &Path) -> Result<Vec<(String, i64, f32)>> {
         let len = u64::from_le_bytes(head[..8].try_into().unwrap()) as usize;
         let data = bytes.get(at + 12..(at + 12).saturating_add(len)).ok_or_else(bad)?;
         let crc = bytes.get(at + 12 + len..at + 16 + len).ok_or_else(bad)?;
-        if u32::from_le_bytes(head[8..].try_into().unwrap()) != masked_crc(&head[..8]) || u32::from_le_bytes(crc.try_into().unwrap()) != masked_crc(data) {
+        if u32::from_le_bytes(head[8..].try_into().unwrap()) != masked_crc(&head[..8])
+            || u32::from_le_bytes(crc.try_into().unwrap()) != masked_crc(data)
+        {
             return Err(bad());
         }
         let mut step = 0;

@@ -1,11 +1,11 @@
-//! Dispatcher of shaders/collide.wgsl (twin: src/cpu/collide.rs), and the stage's entry point, written
+//! Dispatcher of shaders/collide.wgsl (twin: src/twin/collide.rs), and the stage's entry point, written
 //! for the model's tree and geoms (src/sim/tree.rs says why).
 
 use super::tree::{self, wgsl};
 use super::{Sim, State};
 use crate::gpu::Generated;
+use crate::layout::model::{GEOM_BOX, Geom};
 use crate::model::Model;
-use crate::model::gpu::{GEOM_BOX, Geom};
 
 impl Sim {
     /// The narrow phase of all environments at their current qpos and box pose: `s.contacts`, `s.ncon`.

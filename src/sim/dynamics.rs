@@ -1,12 +1,12 @@
-//! Dispatcher of shaders/dynamics.wgsl (twin: src/cpu/dynamics.rs), and the stage's entry point,
+//! Dispatcher of shaders/dynamics.wgsl (twin: src/twin/dynamics.rs), and the stage's entry point,
 //! written for the model's tree (src/sim/tree.rs says why). On lavapipe the written-out stage ran
 //! 3.2x as fast as the generic walks (10.9 -> 3.4 ms a call at 2048 environments).
 
 use super::tree::{self, wgsl};
 use super::{Sim, State};
 use crate::gpu::Generated;
+use crate::layout::model::{JNT_FIXED, JNT_HINGE};
 use crate::model::Model;
-use crate::model::gpu::{JNT_FIXED, JNT_HINGE};
 
 impl Sim {
     /// The smooth dynamics of one substep of all environments: qm, qfrc_bias at the current state,
@@ -48,7 +48,9 @@ fn entry_point(o: &mut String, model: &Model) {
     for b in 0..nb {
         match bodies[b].jnt_type {
             JNT_FIXED => {}
-            JNT_HINGE => w!("let ax{b} = quat_rotate(xr{b}, bodies[{b}].axis.xyz);\n    let sw{b} = ax{b};\n    let sv{b} = cross(xp{b}, ax{b});"),
+            JNT_HINGE => {
+                w!("let ax{b} = quat_rotate(xr{b}, bodies[{b}].axis.xyz);\n    let sw{b} = ax{b};\n    let sv{b} = cross(xp{b}, ax{b});")
+            }
             _ => w!("let ax{b} = quat_rotate(xr{b}, bodies[{b}].axis.xyz);\n    let sw{b} = vec3<f32>(0.0);\n    let sv{b} = ax{b};"),
         }
     }

@@ -1,4 +1,4 @@
-//! Dispatchers of shaders/ik.wgsl and shaders/ik_solve.wgsl (twin: src/cpu/ik.rs), and the two
+//! Dispatchers of shaders/ik.wgsl and shaders/ik_solve.wgsl (twin: src/twin/ik.rs), and the two
 //! stages' entry points, written for the model's tree (src/sim/tree.rs says why).
 
 use super::tree::{self, wgsl};
@@ -11,7 +11,11 @@ impl Sim {
     /// The action IK: `action` (n_env, 6) -> `s.ctrl` (one damped-least-squares step, fingers to the
     /// gripper target), for all environments.
     pub fn ik_step(&self, s: &State, action: &Handle) {
-        self.gpu.launch_generated(&self.ik_shader, s.n_env as u32, &[&s.dims_hand, &self.bodies, &self.ik_opt_buf, &s.qpos, action, &s.ctrl]);
+        self.gpu.launch_generated(
+            &self.ik_shader,
+            s.n_env as u32,
+            &[&s.dims_hand, &self.bodies, &self.ik_opt_buf, &s.qpos, action, &s.ctrl],
+        );
     }
 
     /// The full IK from the current qpos to the hand poses in `s.ik_goal`: writes `s.ik_solution`,
@@ -69,7 +73,10 @@ pub(super) fn solve_shader(model: &Model) -> Generated {
         }
         dls(o, nv, &cols);
         for i in 0..nv {
-            wgsl!(o, "let rg{i} = dofs[{i}].range;\n    q{i} = select(q{i} + dq{i}, clamp(q{i} + dq{i}, rg{i}.x, rg{i}.y), rg{i}.x <= rg{i}.y);");
+            wgsl!(
+                o,
+                "let rg{i} = dofs[{i}].range;\n    q{i} = select(q{i} + dq{i}, clamp(q{i} + dq{i}, rg{i}.x, rg{i}.y), rg{i}.x <= rg{i}.y);"
+            );
         }
         wgsl!(o, "}}");
         for i in 0..nv {
@@ -80,7 +87,7 @@ pub(super) fn solve_shader(model: &Model) -> Generated {
     })
 }
 
-/// dls (twin: src/cpu/ik.rs) written out, after `tree::jacobian` wrote the columns `cols` and with
+/// dls (twin: src/twin/ik.rs) written out, after `tree::jacobian` wrote the columns `cols` and with
 /// the hand motion in x0..x5: dq{i} for every dof. J J^T in 3x3 blocks [[ll, la], [la^T, aa]], plus
 /// lambda^2 on the diagonal, as the 6 x 6 lower triangle a{r}_{c}.
 fn dls(o: &mut String, nv: usize, cols: &[usize]) {

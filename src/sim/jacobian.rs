@@ -1,4 +1,4 @@
-//! Dispatcher of shaders/jacobian.wgsl (twin: src/cpu/jacobian.rs).
+//! Dispatcher of shaders/jacobian.wgsl (twin: src/twin/jacobian.rs).
 
 use super::{Sim, State};
 

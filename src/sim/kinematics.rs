@@ -1,4 +1,4 @@
-//! Dispatcher of shaders/kinematics.wgsl (twin: src/cpu/kinematics.rs).
+//! Dispatcher of shaders/kinematics.wgsl (twin: src/twin/kinematics.rs).
 
 use super::{Sim, State};
 

@@ -15,8 +15,8 @@ pub use state::{Frame, State};
 
 use crate::config::Config;
 use crate::gpu::{Generated, Gpu};
+use crate::layout::model::{FreeBox, IkOpt, Opt};
 use crate::model::Model;
-use crate::model::gpu::{FreeBox, IkOpt, Opt};
 use anyhow::Result;
 use cubecl::server::Handle;
 
@@ -57,7 +57,14 @@ impl Sim {
 
     pub fn from_model(model: Model, cfg: &Config) -> Result<Self> {
         let gpu = Gpu::get()?;
-        let opt = Opt { gravity: cfg.sim.gravity, timestep: cfg.sim.dt / cfg.sim.substeps as f32, friction: cfg.sim.friction, pad0: 0.0, pad1: 0.0, pad2: 0.0 };
+        let opt = Opt {
+            gravity: cfg.sim.gravity,
+            timestep: cfg.sim.dt / cfg.sim.substeps as f32,
+            friction: cfg.sim.friction,
+            pad0: 0.0,
+            pad1: 0.0,
+            pad2: 0.0,
+        };
         let finger = |b: usize| model.desc.bodies[b].joint.as_ref().map_or(u32::MAX, |_| model.bodies[b].dof_adr);
         let ik_opt = IkOpt {
             damping: cfg.ik.damping,
@@ -97,7 +104,11 @@ impl Sim {
     pub fn state(&self, n_env: usize) -> Result<State> {
         let max = State::max_envs(self.gpu, &self.model);
         if !(1..=max).contains(&n_env) {
-            let msg = format!("{n_env} environments: {} holds 1 to {max} (its largest buffer binding is {} bytes)", self.gpu.adapter.name, self.gpu.max_binding_bytes());
+            let msg = format!(
+                "{n_env} environments: {} holds 1 to {max} (its largest buffer binding is {} bytes)",
+                self.gpu.adapter.name,
+                self.gpu.max_binding_bytes()
+            );
             return Err(crate::config::InputError::msg(msg));
         }
         Ok(State::new(self.gpu, &self.model, self.free_box, n_env))

@@ -1,4 +1,4 @@
-//! Dispatcher of shaders/solve.wgsl (twin: src/cpu/solve.rs), and the stage's entry point, written
+//! Dispatcher of shaders/solve.wgsl (twin: src/twin/solve.rs), and the stage's entry point, written
 //! for the model's tree and MAX_CON contact slots (src/sim/tree.rs says why).
 //!
 //! The generic solver kept every row's J and M^-1 J^T in a scratch buffer and walked them with
@@ -12,8 +12,8 @@
 use super::tree::{self, wgsl};
 use super::{Sim, State};
 use crate::gpu::Generated;
+use crate::layout::model::{JNT_FIXED, JNT_HINGE, MAX_CON};
 use crate::model::Model;
-use crate::model::gpu::{JNT_FIXED, JNT_HINGE, MAX_CON};
 
 impl Sim {
     /// Joint limits and contacts on `dynamics`' velocity, then one substep of qpos, qvel and the box.
@@ -134,8 +134,11 @@ fn rows(o: &mut String, model: &Model) {
     // The joints' world axes and anchors, for the contacts' Jacobians.
     w!("if n_con > 0u {{");
     tree::fk(o, model);
-    let dof_body: Vec<usize> =
-        (0..nv).map(|k| (0..bodies.len()).find(|&b| bodies[b].jnt_type != JNT_FIXED && bodies[b].dof_adr as usize == k).expect("every dof has a joint")).collect();
+    let dof_body: Vec<usize> = (0..nv)
+        .map(|k| {
+            (0..bodies.len()).find(|&b| bodies[b].jnt_type != JNT_FIXED && bodies[b].dof_adr as usize == k).expect("every dof has a joint")
+        })
+        .collect();
     for (k, &b) in dof_body.iter().enumerate() {
         w!("let ja{k} = quat_rotate(xr{b}, bodies[{b}].axis.xyz);");
     }
@@ -161,7 +164,10 @@ fn rows(o: &mut String, model: &Model) {
         // (body_a is the ground or the box).
         for (k, &kb) in dof_body.iter().enumerate() {
             let jl = if bodies[kb].jnt_type == JNT_HINGE { format!("cross(ja{k}, p - xp{kb})") } else { format!("ja{k}") };
-            w!("let jl{k} = {jl};\n    cj{c}_{k} = select(vec3<f32>(0.0), vec3<f32>(dot(jl{k}, n), dot(jl{k}, t1), dot(jl{k}, t2)), {});", moved[k]);
+            w!(
+                "let jl{k} = {jl};\n    cj{c}_{k} = select(vec3<f32>(0.0), vec3<f32>(dot(jl{k}, n), dot(jl{k}, t1), dot(jl{k}, t2)), {});",
+                moved[k]
+            );
             w!("var x{k} = cj{c}_{k};");
         }
         tree::chol_solve(o, nv);

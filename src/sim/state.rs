@@ -23,11 +23,11 @@
 //! | boxes        | (n_env) FreeBox    | its size, mass, inertia, friction, free or not |            |
 
 use crate::gpu::Gpu;
+use crate::layout::model::{Contact, Dims, FreeBox, Impulse, MAX_CON};
 use crate::model::Model;
-use crate::model::gpu::{Contact, Dims, FreeBox, Impulse, MAX_CON};
-use bytemuck::Zeroable;
 use anyhow::Result;
 use burn::tensor::Tensor;
+use bytemuck::Zeroable;
 use cubecl::server::Handle;
 
 pub struct State {
@@ -72,7 +72,8 @@ impl State {
     /// binding, every dispatch within one grid dimension.
     pub(super) fn max_envs(gpu: &Gpu, model: &Model) -> usize {
         let largest = (model.nv * model.nv * 4).max(MAX_CON * std::mem::size_of::<Contact>()) as u64;
-        ((gpu.max_binding_bytes() / largest) as usize).min(gpu.limits.max_compute_workgroups_per_dimension as usize * crate::gpu::kernel::WORKGROUP as usize)
+        ((gpu.max_binding_bytes() / largest) as usize)
+            .min(gpu.limits.max_compute_workgroups_per_dimension as usize * crate::gpu::kernel::WORKGROUP as usize)
     }
 
     pub(super) fn new(gpu: &Gpu, model: &Model, free_box: FreeBox, n_env: usize) -> Self {

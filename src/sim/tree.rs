@@ -14,8 +14,8 @@
 //! their order are the generic walks', which the CPU twins keep.
 
 use crate::gpu::Generated;
+use crate::layout::model::{JNT_FIXED, JNT_HINGE};
 use crate::model::Model;
-use crate::model::gpu::{JNT_FIXED, JNT_HINGE};
 
 /// One indented line of an entry point, `format!`-style.
 macro_rules! wgsl {
@@ -45,7 +45,9 @@ pub(crate) fn fk(o: &mut String, model: &Model) {
     for (b, body) in model.bodies.iter().enumerate() {
         match usize::try_from(body.parent) {
             Err(_) => wgsl!(o, "var xp{b} = bodies[{b}].pos.xyz;\n    var r{b} = bodies[{b}].quat;"),
-            Ok(p) => wgsl!(o, "var xp{b} = xp{p} + quat_rotate(xr{p}, bodies[{b}].pos.xyz);\n    var r{b} = quat_mul(xr{p}, bodies[{b}].quat);"),
+            Ok(p) => {
+                wgsl!(o, "var xp{b} = xp{p} + quat_rotate(xr{p}, bodies[{b}].pos.xyz);\n    var r{b} = quat_mul(xr{p}, bodies[{b}].quat);")
+            }
         }
         let qj = body.qpos_adr;
         match body.jnt_type {
@@ -68,7 +70,9 @@ pub(crate) fn jacobian(o: &mut String, model: &Model, b: usize, point: &str) -> 
         if body.jnt_type != JNT_FIXED {
             let d = body.dof_adr as usize;
             match body.jnt_type {
-                JNT_HINGE => wgsl!(o, "let ja{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let jl{d} = cross(ja{d}, {point} - xp{kb});"),
+                JNT_HINGE => {
+                    wgsl!(o, "let ja{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let jl{d} = cross(ja{d}, {point} - xp{kb});")
+                }
                 _ => wgsl!(o, "let jl{d} = quat_rotate(xr{kb}, bodies[{kb}].axis.xyz);\n    let ja{d} = vec3<f32>(0.0);"),
             }
             dofs.push(d);
@@ -79,7 +83,7 @@ pub(crate) fn jacobian(o: &mut String, model: &Model, b: usize, point: &str) -> 
     dofs
 }
 
-/// The Cholesky factorisation written out, in its twin's order (src/cpu/linalg.rs, chol_factor): the
+/// The Cholesky factorisation written out, in its twin's order (src/twin/linalg.rs, chol_factor): the
 /// lower triangle a{i}_{j}, i >= j, of an n x n symmetric positive definite matrix becomes its
 /// factor L, in place.
 pub(crate) fn cholesky(o: &mut String, n: usize) {

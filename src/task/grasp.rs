@@ -15,11 +15,11 @@
 //! | final_len | (n)          | the ended episode's length, else 0                    | steps   |
 //! | nonfinite | (1) u32      | environments reset for non-finite state, in total     |         |
 
-use super::gpu::{Episode, MODE_RESET, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
 use crate::config::Config;
-use crate::rl::env::{Observations, Step, VecEnv};
 use crate::gpu::Generated;
+use crate::layout::task::{Episode, MODE_RESET, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
 use crate::model::Model;
+use crate::rl::env::{Observations, Step, VecEnv};
 use crate::sim::tree::{self, wgsl};
 use crate::sim::{Sim, State};
 use anyhow::{Result, bail};

@@ -8,14 +8,14 @@
 //! qpos and box_pose by the kinematics twin (a handful of environments: cheaper than a launch).
 
 use crate::config::EvalConfig;
-use crate::cpu::grasp_task::keypoint_distance;
-use crate::cpu::math::{V3, add, quat_rotate};
+use crate::layout::task::TaskOpt;
 use crate::model::pose::{quat, wxyz};
-use glam::Vec3;
-use crate::cpu::tree::Tree;
 use crate::sim::{Sim, State};
-use crate::task::gpu::TaskOpt;
+use crate::twin::grasp_task::keypoint_distance;
+use crate::twin::math::{V3, add, quat_rotate};
+use crate::twin::tree::Tree;
 use anyhow::Result;
+use glam::Vec3;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Phase {
@@ -200,7 +200,12 @@ mod tests {
     #[test]
     fn a_box_counts_as_lifted_only_high_enough_and_between_the_pads() {
         let s = Script::new(&EvalConfig::default());
-        let at = |c: V3| Snapshot { hand: [0.0; 7], pads: [[0.4, 0.02, 0.3], [0.4, -0.02, 0.3]], box_pose: [c[0], c[1], c[2], 1.0, 0.0, 0.0, 0.0], keypoint_distance: 0.0 };
+        let at = |c: V3| Snapshot {
+            hand: [0.0; 7],
+            pads: [[0.4, 0.02, 0.3], [0.4, -0.02, 0.3]],
+            box_pose: [c[0], c[1], c[2], 1.0, 0.0, 0.0, 0.0],
+            keypoint_distance: 0.0,
+        };
         assert!(s.lifted(0.025, &at([0.4, 0.0, 0.3])));
         // held off-centre: 4 cm along the box's long side is still between the pads
         assert!(s.lifted(0.025, &at([0.44, 0.005, 0.3])));

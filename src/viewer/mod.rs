@@ -14,13 +14,14 @@ pub mod present;
 
 use crate::config::Config;
 use crate::gpu::Gpu;
+use crate::layout::present::PresentOpt;
 use crate::render::image::{tile_rgb8, write_rgb8_png};
 use crate::render::{Renderer, Views};
 use crate::task::grasp::GraspEnv;
 use anyhow::{Context, Result, anyhow, bail};
 use burn::backend::wgpu::wgpu;
 use orbit::Orbit;
-use present::{Frame, PresentOpt};
+use present::Frame;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -334,7 +335,10 @@ impl<'a> App<'a> {
                 self.renderer.render(&env.state, &self.student);
                 let [_, ch, h, w] = self.student.shape;
                 let cols = (n as f64).sqrt().ceil() as u32;
-                Ok((self.student.launches[0].image.clone(), PresentOpt::fit(n, ch as u32 / 3, w as u32, h as u32, cols, ww, wh, bgra, self.background)))
+                Ok((
+                    self.student.launches[0].image.clone(),
+                    PresentOpt::fit(n, ch as u32 / 3, w as u32, h as u32, cols, ww, wh, bgra, self.background),
+                ))
             }
         }
     }
@@ -366,7 +370,9 @@ impl<'a> App<'a> {
                 self.dirty = true;
                 t
             }
-            wgpu::CurrentSurfaceTexture::Timeout | wgpu::CurrentSurfaceTexture::Occluded | wgpu::CurrentSurfaceTexture::Validation => return Ok(()),
+            wgpu::CurrentSurfaceTexture::Timeout | wgpu::CurrentSurfaceTexture::Occluded | wgpu::CurrentSurfaceTexture::Validation => {
+                return Ok(());
+            }
             wgpu::CurrentSurfaceTexture::Outdated => {
                 o.surface.configure(&self.gpu.raw.device, &o.config);
                 self.dirty = true;
@@ -389,7 +395,11 @@ impl<'a> App<'a> {
         enc.copy_buffer_to_texture(
             wgpu::TexelCopyBufferInfo {
                 buffer: &r.buffer,
-                layout: wgpu::TexelCopyBufferLayout { offset: r.offset, bytes_per_row: Some(4 * opt.row), rows_per_image: Some(opt.out_height) },
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: r.offset,
+                    bytes_per_row: Some(4 * opt.row),
+                    rows_per_image: Some(opt.out_height),
+                },
             },
             texture.texture.as_image_copy(),
             wgpu::Extent3d { width: opt.out_width, height: opt.out_height, depth_or_array_layers: 1 },
@@ -418,7 +428,8 @@ impl<'a> App<'a> {
         let (w, h, plane) = (opt.width as usize, opt.height as usize, (opt.width * opt.height) as usize);
         let (n, cams, cols) = (opt.n_view as usize, opt.n_cam as usize, opt.cols as usize);
         // Tile t of the grid is camera t % cams of view t / cams: the present shader's layout.
-        let (rgb, tw, th) = tile_rgb8(n * cams, cols * cams, w, h, 1, |t| &px[(t / cams * 3 * cams + 3 * (t % cams)) * plane..][..3 * plane]);
+        let (rgb, tw, th) =
+            tile_rgb8(n * cams, cols * cams, w, h, 1, |t| &px[(t / cams * 3 * cams + 3 * (t % cams)) * plane..][..3 * plane]);
         std::fs::create_dir_all(&self.shots).with_context(|| format!("cannot create {}", self.shots.display()))?;
         let path = self.shots.join(format!("frame_{:06}_{}.png", self.steps, if self.mode == Mode::Scene { "scene" } else { "cameras" }));
         write_rgb8_png(&path, &rgb, tw, th)?;

@@ -13,6 +13,14 @@ pub fn bin() -> Command {
     c
 }
 
+/// A check that needs a tool this machine lacks: skipped with a message, except in CI (CI=true,
+/// set by .ci/run, which installs the tool), where the tool's absence fails the test.
+pub fn missing(tool: &str, install: &str) {
+    let msg = format!("{tool} is not installed ({install}; .ci/run installs it)");
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true: {msg}");
+    eprintln!("skipped: {msg}");
+}
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -45,7 +53,7 @@ impl Rng {
 
 /// A uniformly random unit quaternion (w, x, y, z) (normalised 4-vector from the unit cube).
 pub fn random_quat(rng: &mut Rng) -> [f32; 4] {
-    grasp_gpu::cpu::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)])
+    grasp_gpu::twin::math::quat_normalize([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)])
 }
 
 pub fn model() -> Model {
@@ -78,7 +86,7 @@ pub fn rotation_angle(a: [f64; 4], b: [f64; 4]) -> f64 {
 
 /// The hand (or box) pointing down, turned by `yaw` about z: q_yaw * (0, 1, 0, 0), as the recipe's reset.
 pub fn down(yaw: f32) -> [f32; 4] {
-    grasp_gpu::cpu::math::quat_mul(grasp_gpu::cpu::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
+    grasp_gpu::twin::math::quat_mul(grasp_gpu::twin::math::quat_axis_angle([0.0, 0.0, 1.0], yaw), [0.0, 1.0, 0.0, 0.0])
 }
 
 /// How far below the hand origin the fingertip pads' centres lie when the hand points down.

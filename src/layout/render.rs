@@ -87,7 +87,32 @@ mod tests {
         assert_wgsl_layout!(
             super::RasterOpt,
             "RasterOpt",
-            [light, ambient, ground_a, checker, ground_b, far, background, spacing, n_env, n_body, n_tri, n_cam, width, height, tiles_x, tiles_y, env_per_view, grid_cols, grid_rows, view0, n_view, pad0, pad1, pad2]
+            [
+                light,
+                ambient,
+                ground_a,
+                checker,
+                ground_b,
+                far,
+                background,
+                spacing,
+                n_env,
+                n_body,
+                n_tri,
+                n_cam,
+                width,
+                height,
+                tiles_x,
+                tiles_y,
+                env_per_view,
+                grid_cols,
+                grid_rows,
+                view0,
+                n_view,
+                pad0,
+                pad1,
+                pad2
+            ]
         );
     }
 }

@@ -43,7 +43,11 @@ pub struct Episode {
 mod tests {
     #[test]
     fn layouts_match_wgsl() {
-        assert_wgsl_layout!(super::TaskOpt, "TaskOpt", [box_lo, box_hi, seed, max_len, mode, left, right, dt, reward_scale, keypoint, tip_offset, pad0, pad1, pad2]);
+        assert_wgsl_layout!(
+            super::TaskOpt,
+            "TaskOpt",
+            [box_lo, box_hi, seed, max_len, mode, left, right, dt, reward_scale, keypoint, tip_offset, pad0, pad1, pad2]
+        );
         assert_wgsl_layout!(super::Episode, "Episode", [len, resets, sum, pad0]);
     }
 }

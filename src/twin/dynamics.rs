@@ -3,7 +3,7 @@
 use super::linalg::{chol_factor, chol_solve};
 use super::math::{V3, add, cross, dot, quat_rotate, scale, sub};
 use super::tree::{Tree, xyz};
-use crate::model::gpu::{Body, Dof, JNT_FIXED, JNT_HINGE, Opt};
+use crate::layout::model::{Body, Dof, JNT_FIXED, JNT_HINGE, Opt};
 
 /// What the shader writes, all at the input state.
 pub struct Outputs<'a> {

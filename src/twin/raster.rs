@@ -2,7 +2,7 @@
 //! a whole view at a time instead of in tiles, triangles in order instead of atomically.
 
 use super::math::{V3, add, cross, dot, quat_rotate, scale, sub};
-use crate::render::gpu::{Camera, DEPTH_MAX, DEPTH_SCALE, NEAR, RasterOpt, TRI_BITS, TRI_MASK, Tri};
+use crate::layout::render::{Camera, DEPTH_MAX, DEPTH_SCALE, NEAR, RasterOpt, TRI_BITS, TRI_MASK, Tri};
 
 /// WGSL pack4x8unorm of (rgb, 1): floor(0.5 + 255 clamp(x, 0, 1)) per byte, red lowest.
 fn pack(rgb: V3) -> u32 {

@@ -1,7 +1,7 @@
 //! Twin of shaders/shared/tree.wgsl: one environment's tree walk in plain f32.
 
 use super::math::{V3, add, cross, quat_axis_angle, quat_mul, quat_normalize, quat_rotate, scale, sub};
-use crate::model::gpu::{Body, JNT_FIXED, JNT_HINGE, JNT_SLIDE};
+use crate::layout::model::{Body, JNT_FIXED, JNT_HINGE, JNT_SLIDE};
 
 /// The per-thread registers of the shaders: q in, poses and Jacobian columns out.
 #[derive(Debug, Clone, Default)]
@@ -19,7 +19,13 @@ pub fn xyz(v: [f32; 4]) -> V3 {
 
 impl Tree {
     pub fn new(bodies: &[Body], nv: usize) -> Self {
-        Self { q: vec![0.0; nv], xp: vec![[0.0; 3]; bodies.len()], xr: vec![[1.0, 0.0, 0.0, 0.0]; bodies.len()], jlin: vec![[0.0; 3]; nv], jang: vec![[0.0; 3]; nv] }
+        Self {
+            q: vec![0.0; nv],
+            xp: vec![[0.0; 3]; bodies.len()],
+            xr: vec![[1.0, 0.0, 0.0, 0.0]; bodies.len()],
+            jlin: vec![[0.0; 3]; nv],
+            jang: vec![[0.0; 3]; nv],
+        }
     }
 
     /// tree_fk

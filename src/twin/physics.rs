@@ -2,8 +2,8 @@
 //! state of every environment on the host.
 
 use super::{collide, dynamics, solve};
+use crate::layout::model::{Contact, FreeBox, Geom, Impulse, MAX_CON, Opt};
 use crate::model::Model;
-use crate::model::gpu::{Contact, FreeBox, Geom, Impulse, MAX_CON, Opt};
 use bytemuck::Zeroable;
 
 /// Host copies of the buffers the physics stages read and write, laid out as on the GPU.
@@ -47,10 +47,21 @@ impl Physics {
     /// One substep: dynamics, collide (when `contacts`, as `Sim::contacts`; without, ncon stays as it
     /// is), solve.
     pub fn substep(&mut self, model: &Model, geoms: &[Geom], opt: &Opt, contacts: bool) {
-        let out = dynamics::Outputs { qm: &mut self.qm, qfrc_bias: &mut self.qfrc_bias, qvel_smooth: &mut self.qvel_smooth, qld: &mut self.qld };
+        let out =
+            dynamics::Outputs { qm: &mut self.qm, qfrc_bias: &mut self.qfrc_bias, qvel_smooth: &mut self.qvel_smooth, qld: &mut self.qld };
         dynamics::dynamics(&model.bodies, &model.dofs, opt, &self.qpos, &self.qvel, &self.ctrl, out);
         if contacts {
-            collide::collide(&model.bodies, geoms, opt, model.nq, &self.qpos, &self.boxes, &self.box_pose, &mut self.contacts, &mut self.ncon);
+            collide::collide(
+                &model.bodies,
+                geoms,
+                opt,
+                model.nq,
+                &self.qpos,
+                &self.boxes,
+                &self.box_pose,
+                &mut self.contacts,
+                &mut self.ncon,
+            );
         }
         solve::solve(
             &model.bodies,

@@ -1,12 +1,6 @@
 //! Twin of shaders/present.wgsl: the viewer's frame from rendered views, pixel by pixel.
 
-use crate::viewer::present::PresentOpt;
-
-/// WGSL pack4x8unorm of (r, g, b, 1): floor(0.5 + 255 clamp(x, 0, 1)) per byte, the first lowest.
-pub fn pack(rgb: [f32; 3]) -> u32 {
-    let b = |x: f32| (0.5 + 255.0 * x.clamp(0.0, 1.0)).floor() as u32;
-    b(rgb[0]) | b(rgb[1]) << 8 | b(rgb[2]) << 16 | 255 << 24
-}
+use crate::layout::present::{PresentOpt, pack};
 
 fn pixel(o: &PresentOpt, image: &[f32], x: u32, y: u32) -> u32 {
     let mx = ((x as f32 + 0.5 - o.x0) / o.scale).floor();

@@ -3,9 +3,9 @@
 //! which gives the same numbers.
 
 use super::linalg::chol_solve;
-use super::math::{V3, Q, add, cross, dot, length, quat_conj, quat_mul, quat_normalize, quat_rotate, scale, sub};
+use super::math::{Q, V3, add, cross, dot, length, quat_conj, quat_mul, quat_normalize, quat_rotate, scale, sub};
 use super::tree::Tree;
-use crate::model::gpu::{Body, CON_BOX, Contact, Dof, FreeBox, Impulse, MAX_CON, NO_KEY, Opt};
+use crate::layout::model::{Body, CON_BOX, Contact, Dof, FreeBox, Impulse, MAX_CON, NO_KEY, Opt};
 
 /// Gauss-Seidel sweeps at most, each warm-started contact from its last impulse.
 const ITERS: usize = 8;
@@ -146,7 +146,14 @@ pub fn solve(
                 v[nv + 3 + k] = bvel[3 + k];
             }
         }
-        let mut rows = Rows { l: &qld[env * nv * nv..][..nv * nv], nv, bx, box_c: [pose[0], pose[1], pose[2]], box_q: [pose[3], pose[4], pose[5], pose[6]], rows: Vec::new() };
+        let mut rows = Rows {
+            l: &qld[env * nv * nv..][..nv * nv],
+            nv,
+            bx,
+            box_c: [pose[0], pose[1], pose[2]],
+            box_q: [pose[3], pose[4], pose[5], pose[6]],
+            rows: Vec::new(),
+        };
 
         for (i, d) in dofs.iter().enumerate() {
             let rg = d.range;

@@ -4,7 +4,7 @@
 use super::linalg::{chol_factor, chol_solve};
 use super::math::{V3, dot, length, quat_conj, quat_mul, quat_normalize};
 use super::tree::Tree;
-use crate::model::gpu::{Body, Dof, IkOpt};
+use crate::layout::model::{Body, Dof, IkOpt};
 
 const MAX_STEP_POS: f32 = 0.1;
 const MAX_STEP_ROT: f32 = 0.5;
@@ -82,7 +82,17 @@ fn clamp_len(v: V3, m: f32) -> V3 {
 /// ik_solve.wgsl: start qpos (n_env, nv), goal (n_env, 7) -> solution (n_env, nv), converged (n_env),
 /// ctrl (n_env, nv): the solution with the fingers at opt.gripper.
 #[allow(clippy::too_many_arguments)] // the shader's bindings, in order
-pub fn ik_solve(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &[f32], goal: &[f32], solution: &mut [f32], converged: &mut [f32], ctrl: &mut [f32]) {
+pub fn ik_solve(
+    bodies: &[Body],
+    dofs: &[Dof],
+    hand: usize,
+    opt: &IkOpt,
+    qpos: &[f32],
+    goal: &[f32],
+    solution: &mut [f32],
+    converged: &mut [f32],
+    ctrl: &mut [f32],
+) {
     let nv = dofs.len();
     let mut t = Tree::new(bodies, nv);
     let mut dq = vec![0.0; nv];

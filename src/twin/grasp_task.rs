@@ -3,8 +3,8 @@
 use super::math::{V3, add, quat_axis_angle, quat_mul, quat_rotate, scale, sub};
 use super::rng::rand01;
 use super::tree::Tree;
-use crate::model::gpu::Body;
-use crate::task::gpu::{DRAWS_PER_RESET, Episode, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
+use crate::layout::model::Body;
+use crate::layout::task::{DRAWS_PER_RESET, Episode, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
 
 /// The task's per-environment buffers, laid out as on the GPU.
 pub struct Buffers<'a> {
@@ -88,7 +88,11 @@ pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Bu
             bq = quat_mul(quat_axis_angle([0.0, 0.0, 1.0], s[3]), [0.0, 1.0, 0.0, 0.0]);
             b.box_pose[env * 7..][..3].copy_from_slice(&bp);
             b.box_pose[env * 7 + 3..][..4].copy_from_slice(&bq);
-            ep.len = if opt.mode == MODE_RESET_SPREAD { ((rand01(opt.seed, env_u, c + 3) * opt.max_len as f32) as u32).min(opt.max_len - 1) } else { 0 };
+            ep.len = if opt.mode == MODE_RESET_SPREAD {
+                ((rand01(opt.seed, env_u, c + 3) * opt.max_len as f32) as u32).min(opt.max_len - 1)
+            } else {
+                0
+            };
             ep.sum = 0.0;
             ep.resets += 1;
         }

@@ -1,8 +1,10 @@
 //! Twin of shaders/collide.wgsl: the contacts of every environment, same pairs, same order.
 
-use super::math::{V3, Q, add, length, quat_conj, quat_mul, quat_rotate, scale, sub};
+use super::math::{Q, V3, add, length, quat_conj, quat_mul, quat_rotate, scale, sub};
 use super::tree::{Tree, xyz};
-use crate::model::gpu::{Body, CON_BOX, CON_GROUND, Contact, FreeBox, GEOM_BOX, GEOM_COLLIDE, GEOM_SPHERE, Geom, MAX_CON, Opt, contact_key};
+use crate::layout::model::{
+    Body, CON_BOX, CON_GROUND, Contact, FreeBox, GEOM_BOX, GEOM_COLLIDE, GEOM_SPHERE, Geom, MAX_CON, Opt, contact_key,
+};
 
 const MARGIN: f32 = 0.002;
 
@@ -72,7 +74,17 @@ fn sphere_box(f: &mut Found, s: V3, radius: f32, c: V3, r: Q, e: V3, mu: f32, bo
 
 /// contacts (n_env, MAX_CON) and ncon (n_env) from qpos (n_env, nq) and the boxes.
 #[allow(clippy::too_many_arguments)]
-pub fn collide(bodies: &[Body], geoms: &[Geom], opt: &Opt, nq: usize, qpos: &[f32], boxes: &[FreeBox], box_pose: &[f32], contacts: &mut [Contact], ncon: &mut [u32]) {
+pub fn collide(
+    bodies: &[Body],
+    geoms: &[Geom],
+    opt: &Opt,
+    nq: usize,
+    qpos: &[f32],
+    boxes: &[FreeBox],
+    box_pose: &[f32],
+    contacts: &mut [Contact],
+    ncon: &mut [u32],
+) {
     let mut t = Tree::new(bodies, nq);
     for (env, bx) in boxes.iter().enumerate() {
         t.q.copy_from_slice(&qpos[env * nq..][..nq]);

@@ -1,7 +1,7 @@
 //! Twin of shaders/jacobian.wgsl: world-frame Jacobian of one body's origin, linear rows first.
 
 use super::tree::Tree;
-use crate::model::gpu::Body;
+use crate::layout::model::Body;
 
 /// xpos (n_env, n_body, 3), xquat (n_env, n_body, 4) -> jac (n_env, 6, nv) of body `target`.
 pub fn jacobian(bodies: &[Body], nv: usize, target: usize, xpos: &[f32], xquat: &[f32], jac: &mut [f32]) {

@@ -1,7 +1,7 @@
 //! Twin of shaders/kinematics.wgsl: world poses of every body from qpos.
 
 use super::tree::Tree;
-use crate::model::gpu::Body;
+use crate::layout::model::Body;
 
 /// qpos (n_env, nq) -> xpos (n_env, n_body, 3), xquat (n_env, n_body, 4).
 pub fn kinematics(bodies: &[Body], nq: usize, qpos: &[f32], xpos: &mut [f32], xquat: &mut [f32]) {
