@@ -325,8 +325,8 @@ impl Default for BcConfig {
             dropout: 0.1,
             action_hidden: vec![128, 128, 64],
             pose_hidden: vec![64, 64],
-            stereo_pose: true,
-            pose_scaled: true,
+            stereo_pose: false,
+            pose_scaled: false,
             learning_rate: 1e-3,
             max_grad_norm: 1.0,
             pose_weight: 1.0,
@@ -336,7 +336,7 @@ impl Default for BcConfig {
             buffer_steps: 20,
             epochs: 2,
             mini_batches: 20,
-            max_iterations: 60,
+            max_iterations: 80,
             log_interval: 10,
             save_interval: 5,
         }
@@ -743,6 +743,8 @@ mod tests {
         // 10 mini-batches, a pose head a view in metres, the trained weights, no keypoints
         assert_eq!((b.num_envs, b.steps_per_env, b.buffer_steps, b.epochs, b.mini_batches), (10, 24, 1000, 5, 10));
         assert!(!b.keypoints && !b.stereo_pose && !b.pose_scaled && b.ema_decay == 0.0);
+        let d = Config::default().bc;
+        assert!(d.keypoints && !d.stereo_pose && !d.pose_scaled && d.ema_decay == 0.995, "the default's pose head is the reference's");
         assert_eq!((b.max_iterations, b.save_interval), (300, 50));
         let d = Config::default();
         let mut back = cfg.clone();

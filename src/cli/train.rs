@@ -26,7 +26,7 @@ pub struct Args {
     /// Parallel environments (default: ppo.num_envs of the config, 2048; bc: bc.num_envs, 1000).
     #[arg(short = 'B', long)]
     pub num_envs: Option<usize>,
-    /// Training iterations (default: ppo.max_iterations, 300, or bc.max_iterations, 60).
+    /// Training iterations (default: ppo.max_iterations, 300, or bc.max_iterations, 80).
     #[arg(long)]
     pub max_iterations: Option<usize>,
     /// Checkpoint every N iterations (default: ppo.save_interval, 100; bc: bc.save_interval, 5).

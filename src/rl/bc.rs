@@ -705,8 +705,8 @@ mod tests {
     #[test]
     fn the_stereo_pose_head_reads_the_fused_features_and_gives_one_estimate() {
         let dev = Device::flex();
-        let cfg = BcConfig::default();
-        assert!(cfg.stereo_pose && cfg.keypoints);
+        let cfg = BcConfig { stereo_pose: true, pose_scaled: true, ..BcConfig::default() };
+        assert!(cfg.keypoints);
         let s = Student::new(&cfg, &dev);
         let out = s.forward(Tensor::random([3, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev), Tensor::zeros([3, 7], &dev));
         let dims: Vec<_> = out.pose.iter().map(|p| p.dims()).collect();
@@ -867,15 +867,15 @@ mod tests {
     #[test]
     fn the_pose_scale_is_the_placements_spread_per_axis() {
         // the default placements: x in [0.2, 0.6], y in [-0.25, 0.25], z fixed, yaw in [-pi/4, pi/4]
-        let s = PoseScale::new(&Config::default());
+        let mut scaled = Config::default();
+        scaled.bc.pose_scaled = true;
+        let s = PoseScale::new(&scaled);
         let want_pos = [0.4 / 12f32.sqrt(), 0.5 / 12f32.sqrt(), 0.01]; // 0.11547, 0.14434, the floor
         let yaw = std::f32::consts::FRAC_PI_2 / 12f32.sqrt(); // 0.45345 rad
         let want_rot = 1.0 - (yaw / 2.0).cos(); // 0.0255922
         assert!(s.pos.iter().zip(want_pos).all(|(a, b)| (a - b).abs() < 1e-6) && (s.rot - want_rot).abs() < 1e-6, "{s:?}");
         assert!((s.pos[0] - 0.115470).abs() < 1e-6 && (s.rot - 0.0255922).abs() < 1e-6);
-        let mut reference = Config::default();
-        reference.bc.pose_scaled = false;
-        assert_eq!(PoseScale::new(&reference), PoseScale::METRES);
+        assert_eq!(PoseScale::new(&Config::default()), PoseScale::METRES, "the default, as the reference, in metres");
         // 2 cm off in x and 1 cm in y, turned by one spread of yaw: (0.02 / 0.11547)^2 / 3 +
         // (0.01 / 0.14434)^2 / 3 + 1 = 0.01000 + 0.00160 + 1
         let target = t2(&[0.4, 0.1, 0.025, 0.0, 1.0, 0.0, 0.0], [1, 7]);
@@ -1004,9 +1004,10 @@ mod tests {
 
     #[test]
     fn the_student_learns_a_handful_of_buffered_steps() {
-        // The default's stereo head and scaled pose loss (7 at the start, against an action loss of
-        // 0.3) hold the shared features on the pose first: its action loss falls after ~30 updates.
-        for (name, b) in [("the reference", reference()), ("the default", BcConfig::default())] {
+        // The stereo head with the scaled pose loss (7 at the start, against an action loss of 0.3)
+        // holds the shared features on the pose first: its action loss falls after ~30 updates.
+        let stereo = BcConfig { stereo_pose: true, pose_scaled: true, ..BcConfig::default() };
+        for (name, b) in [("the reference", reference()), ("the default", BcConfig::default()), ("the stereo head", stereo)] {
             learns(name, &b);
         }
     }
