@@ -750,6 +750,10 @@ mod tests {
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
         assert_eq!(back, d, "only [bc] departs");
+        // configs/student_stereo.toml: the default but for its pose head and pose loss
+        let stereo = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_stereo.toml"))).unwrap();
+        assert_eq!(stereo.bc, BcConfig { stereo_pose: true, pose_scaled: true, ..d.bc.clone() });
+        assert_eq!(Config { bc: d.bc.clone(), ..stereo }, d);
     }
 
     #[test]
