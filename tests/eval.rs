@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{Rng, bin, down, rejected, stderr, tmp, trained};
+use common::{Rng, bin, down, rejected, stderr, tmp, trained, walk};
 use grasp_gpu::config::Config;
 use grasp_gpu::rl::import::load_rsl_rl;
 use grasp_gpu::rl::nets::ActorCritic;
@@ -213,15 +213,6 @@ fn eval_rejects_bad_input_with_exit_2_and_writes_nothing() {
     let written: Vec<String> =
         walk(&logs).into_iter().filter(|p| p.ends_with("eval.json") || p.ends_with(".mp4") || p.ends_with(".png")).collect();
     assert!(written.is_empty(), "nothing written for bad input: {written:?}");
-}
-
-fn walk(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .flat_map(|e| if e.path().is_dir() { walk(&e.path()) } else { vec![e.path().display().to_string()] })
-        .collect()
 }
 
 #[test]

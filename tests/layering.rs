@@ -1,32 +1,22 @@
 //! The crate's top-level modules import one way (src/lib.rs draws the layers): every `crate::NAME`
 //! path in a module's files is an edge to module NAME, and the graph of those edges has no cycle.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 /// module -> (module it names -> the files that name it), read from every .rs file under `src`.
 fn imports(src: &Path) -> BTreeMap<String, BTreeMap<String, BTreeSet<String>>> {
     let mut graph: BTreeMap<String, BTreeMap<String, BTreeSet<String>>> = BTreeMap::new();
-    let mut stack = vec![src.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
-            if path.extension().is_none_or(|e| e != "rs") {
-                continue;
-            }
-            let rel = path.strip_prefix(src).unwrap().to_string_lossy().to_string();
-            let module = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
-            let text = std::fs::read_to_string(&path).unwrap();
-            for (at, _) in text.match_indices("crate::") {
-                let name: String =
-                    text[at + 7..].chars().take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_').collect();
-                if !name.is_empty() && name != module {
-                    graph.entry(module.clone()).or_default().entry(name).or_default().insert(rel.clone());
-                }
+    for path in common::walk(src).into_iter().filter(|p| p.ends_with(".rs")) {
+        let rel = Path::new(&path).strip_prefix(src).unwrap().to_string_lossy().to_string();
+        let module = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (at, _) in text.match_indices("crate::") {
+            let name: String = text[at + 7..].chars().take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_').collect();
+            if !name.is_empty() && name != module {
+                graph.entry(module.clone()).or_default().entry(name).or_default().insert(rel.clone());
             }
         }
     }

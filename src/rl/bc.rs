@@ -424,7 +424,7 @@ impl PoseScale {
     /// at a yaw error of one spread of the reset's yaw, 1 - cos(sigma / 2). An error of one spread
     /// costs 1 on every term, so the loss weighs centimetres where the box lies (the default's x:
     /// 11.5 cm, 1 cm costing 75 times its square in metres). Otherwise `METRES`.
-    pub fn new(cfg: &crate::config::Config) -> Self {
+    pub fn new(cfg: &Config) -> Self {
         if !cfg.bc.pose_scaled {
             return Self::METRES;
         }

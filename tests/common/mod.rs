@@ -95,6 +95,16 @@ pub fn fingertip_depth(m: &Model) -> f32 {
 }
 
 /// A fresh folder `name` under this test binary's own temporary folder (`group`: its name).
+/// Every file under `dir`, recursively (none where it does not exist).
+pub fn walk(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .flat_map(|e| if e.path().is_dir() { walk(&e.path()) } else { vec![e.path().display().to_string()] })
+        .collect()
+}
+
 pub fn tmp(group: &str, name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("grasp-gpu-{group}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
