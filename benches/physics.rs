@@ -3,7 +3,6 @@
 //! CPU twin at 256 for the ratio. `grasp-gpu bench physics` prints the same as env-steps per second.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use grasp_gpu::cli::bench::bench_targets;
 use grasp_gpu::config::Config;
 use grasp_gpu::sim::Sim;
 use grasp_gpu::twin;
@@ -13,7 +12,7 @@ fn physics(c: &mut Criterion) {
     let sim = Sim::new(&cfg).expect("a GPU adapter (or lavapipe)");
     let inputs = |n: usize| {
         let qpos = cfg.control.default_qpos.repeat(n);
-        let ctrl = bench_targets(&qpos);
+        let ctrl = grasp_gpu::sim::bench_targets(&qpos);
         (qpos, ctrl)
     };
     let mut g = c.benchmark_group("physics_step");

@@ -4,13 +4,14 @@
 //! Layering (imports run one way; tests/layering.rs fails on a cycle):
 //!
 //! ```text
-//! cli -> viewer -> task -> render -> sim -> model -> config -> layout
-//!                   |  \-> rl (task implements its environment traits; rl -> config, host)
-//!                   \-> twin (the shaders' plain-Rust twins; the script uses their math) -> model
+//! cli -> eval -> viewer -> task -> render -> sim -> model -> config -> layout
+//! cli -> trace -> sim          (the trace format, for comparisons with other simulators)
+//! eval, task -> rl -> ops      (task implements rl's environment traits; rl -> config, host)
+//! task -> twin -> model        (the shaders' plain-Rust twins; the script uses their math)
 //! ```
 //!
 //! gpu (the device, kernels, buffers) sits under sim, render, task and viewer; layout, the Rust
-//! mirrors of every WGSL struct, imports nothing of the crate.
+//! mirrors of every WGSL struct, and ops, the networks' kernels, import nothing of the crate.
 
 // `!(x > 0.0)` is how the checks refuse NaN along with the values out of range.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -43,13 +44,16 @@ mod wgsl_layouts {
 
 pub mod cli;
 pub mod config;
+pub mod eval;
 pub mod gpu;
 pub mod host;
 pub mod layout;
 pub mod model;
+pub mod ops;
 pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;
+pub mod trace;
 pub mod twin;
 pub mod viewer;

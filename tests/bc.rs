@@ -47,7 +47,7 @@ fn scalars(dir: &Path) -> Vec<(String, i64)> {
 #[test]
 fn distillation_starts_with_the_environments_spread_over_their_episodes() {
     use grasp_gpu::layout::task::{Episode, N_OBS};
-    use grasp_gpu::rl::{bc::Bc, distill::Distiller, env::VecEnv, nets::Mlp};
+    use grasp_gpu::rl::{algorithms::Bc, env::VecEnv, networks::Mlp, runners::Distiller};
     let mut cfg = grasp_gpu::config::Config::default();
     cfg.bc.buffer_steps = 2;
     let n = 32;

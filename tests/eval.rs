@@ -7,7 +7,7 @@ mod common;
 use common::{Rng, bin, down, rejected, stderr, tmp, trained, walk};
 use grasp_gpu::config::Config;
 use grasp_gpu::rl::import::load_rsl_rl;
-use grasp_gpu::rl::nets::ActorCritic;
+use grasp_gpu::rl::networks::ActorCritic;
 use grasp_gpu::sim::Sim;
 use grasp_gpu::task::script::{Script, snapshot};
 use std::path::{Path, PathBuf};
@@ -140,7 +140,7 @@ fn eval_runs_its_episodes_in_rounds_and_gives_the_rates_interval() {
     let first = read_json(&dir.join("eval.json"));
     let k = first["successes"].as_u64().unwrap() as usize;
     let interval: Vec<f64> = first["success_interval"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
-    assert_eq!(interval, grasp_gpu::cli::eval::wilson(k, 2).to_vec(), "the interval of {k} of 2");
+    assert_eq!(interval, grasp_gpu::eval::wilson(k, 2).to_vec(), "the interval of {k} of 2");
     assert!(String::from_utf8_lossy(&one.stdout).contains("95% interval"), "{}", String::from_utf8_lossy(&one.stdout));
     // 5 episodes on 2 environments: 3 rounds, the last cut to one episode; the first round is the
     // evaluation above, and each round has new boxes

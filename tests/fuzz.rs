@@ -11,7 +11,10 @@ mod common;
 use burn::tensor::Device;
 use common::{bin, rejected};
 use grasp_gpu::config::{BcConfig, Config, PpoConfig};
-use grasp_gpu::rl::{bc::Student, checkpoint, distill, ppo::Ppo};
+use grasp_gpu::rl::algorithms::Ppo;
+use grasp_gpu::rl::checkpoint;
+use grasp_gpu::rl::networks::Student;
+use grasp_gpu::rl::runners::distill;
 use proptest::prelude::*;
 use proptest::test_runner::{Config as Runner, TestRunner};
 use std::path::{Path, PathBuf};
@@ -168,7 +171,7 @@ fn mutated_configs_give_a_config_or_an_error() {
 #[test]
 fn mutated_trace_inputs_give_environments_or_an_error() {
     let valid = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/trace_input.json")).unwrap();
-    let n = fuzz("trace JSON", &valid, 3000, |b| grasp_gpu::cli::trace::parse(&String::from_utf8_lossy(b), 9, 9).is_ok());
+    let n = fuzz("trace JSON", &valid, 3000, |b| grasp_gpu::trace::parse(&String::from_utf8_lossy(b), 9, 9).is_ok());
     assert!(n > 100);
 }
 
@@ -212,7 +215,7 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
     let cfg = BcConfig { conv_channels: vec![4, 4], fusion: 16, action_hidden: vec![16], pose_hidden: vec![8], ..BcConfig::default() };
     let image = [6, 64, 64];
     let valid = tmp("checkpoint_3.ckpt");
-    let bc = grasp_gpu::rl::bc::Bc::new(&grasp_gpu::config::Config { bc: cfg.clone(), ..Default::default() }, &dev);
+    let bc = grasp_gpu::rl::algorithms::Bc::new(&grasp_gpu::config::Config { bc: cfg.clone(), ..Default::default() }, &dev);
     checkpoint::write(&valid, &distill::Header::new(&cfg, image, 3), bc.model.clone(), &bc.opt, None).unwrap();
     let (path, bytes) = (tmp("checkpoint_4.ckpt"), std::fs::read(&valid).unwrap());
     fuzz("student checkpoint", &bytes, 300, |b| {
@@ -229,11 +232,11 @@ fn mutated_student_checkpoints_load_or_give_an_error() {
 fn mutated_stage_2_buffers_load_or_give_an_error() {
     let dev = Device::flex();
     let valid = tmp("buffer.bin");
-    grasp_gpu::rl::bc::Buffer::new(4, [6, 8, 8], &dev).save(&valid, 2).unwrap();
+    grasp_gpu::rl::storage::Buffer::new(4, [6, 8, 8], &dev).save(&valid, 2).unwrap();
     let (path, bytes) = (tmp("buffer-mutated.bin"), std::fs::read(&valid).unwrap());
     fuzz("stage 2 buffer", &bytes, 300, |b| {
         std::fs::write(&path, b).unwrap();
-        let ok = grasp_gpu::rl::bc::Buffer::new(4, [6, 8, 8], &dev).load(&path).is_ok();
+        let ok = grasp_gpu::rl::storage::Buffer::new(4, [6, 8, 8], &dev).load(&path).is_ok();
         assert!(!ok || b == bytes, "a changed buffer loaded");
         ok
     });

@@ -7,10 +7,10 @@ use anyhow::Result;
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use grasp_gpu::config::PpoConfig;
+use grasp_gpu::rl::algorithms::Ppo;
 use grasp_gpu::rl::checkpoint;
 use grasp_gpu::rl::env::{Observations, Step, VecEnv};
-use grasp_gpu::rl::ppo::Ppo;
-use grasp_gpu::rl::runner::Runner;
+use grasp_gpu::rl::runners::Runner;
 use std::path::PathBuf;
 
 /// Each step shows a random target in [-1, 1]^2; the reward is 1 - |action - target|^2 / 4.

@@ -2,9 +2,9 @@
 
     pip install torch && python3 tools/bench_bc_torch.py [--batch 1000] [--steps 3] [--threads 2] [--json]
 
-The same network and update as src/rl/bc.rs (docs/recipe.md, stage 2): a CNN shared by the left and the right
-64 x 64 view (3->8 s1, 8->16 s2, 16->32 s2, each with BatchNorm and ReLU, adaptive average pooling to
-4 x 4), fusion 1024 -> 512 with ReLU and dropout 0.1, the action head [128, 128, 64] on the fused
+The same network and update as src/rl/networks/student.rs and src/rl/algorithms/bc.rs (docs/recipe.md,
+stage 2): a CNN shared by the left and the right 64 x 64 view (3->8 s1, 8->16 s2, 16->32 s2, each
+with BatchNorm and ReLU, adaptive average pooling to 4 x 4), fusion 1024 -> 512 with ReLU and dropout 0.1, the action head [128, 128, 64] on the fused
 features plus the 7-float hand pose, the pose head [64, 64] on each view; loss = action MSE + both
 views' pose losses; backward, global grad-norm clip 1.0, Adam lr 1e-3. Random data, as bench bc.
 """

@@ -2,7 +2,7 @@
 
     pip install torch && python3 tools/bench_ppo_torch.py [--batch 12288] [--steps 20] [--threads 2] [--json]
 
-The teacher of docs/recipe.md (stage 1) and the update of src/rl/ppo.rs on one mini-batch: actor and
+The teacher of docs/recipe.md (stage 1) and the update of src/rl/algorithms/ppo.rs on one mini-batch: actor and
 critic MLPs 14 -> [256, 256, 128] -> 6 and -> 1 with ReLU, one learned std per action; the clipped
 surrogate (clip 0.2), the clipped value loss (coefficient 1.0), no entropy bonus; the KL to the
 previous policy (as the adaptive learning rate reads it every mini-batch); backward, one global

@@ -65,8 +65,8 @@ pub struct Args {
     #[arg(long)]
     pub policy: Option<std::path::PathBuf>,
     /// ppo, bc, env --policy: where the networks run.
-    #[arg(long, value_enum, default_value_t = super::train::NnDevice::Auto)]
-    pub nn_device: super::train::NnDevice,
+    #[arg(long, value_enum, default_value_t = crate::gpu::NnDevice::Auto)]
+    pub nn_device: crate::gpu::NnDevice,
 }
 
 #[derive(clap::ValueEnum, Clone, Debug)]
@@ -217,7 +217,8 @@ fn render(cfg: &Config, args: &Args, n: usize) -> Result<()> {
 
 fn ppo(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     use crate::layout::task::N_OBS;
-    use crate::rl::ppo::{Ppo, Rollout};
+    use crate::rl::algorithms::Ppo;
+    use crate::rl::storage::Rollout;
     use burn::module::Module;
     let gpu = crate::gpu::Gpu::get()?;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
@@ -267,8 +268,9 @@ fn ppo(cfg: &Config, args: &Args, n: usize) -> Result<()> {
 }
 
 fn bc(cfg: &Config, args: &Args, n: usize) -> Result<()> {
-    use crate::rl::bc::{Bc, dagger};
-    use crate::rl::nets::ActorCritic;
+    use crate::rl::algorithms::Bc;
+    use crate::rl::algorithms::bc::dagger;
+    use crate::rl::networks::ActorCritic;
     use burn::module::Module;
     if args.batch == 0 {
         return Err(crate::config::InputError::msg("--batch must be at least 1"));
@@ -351,7 +353,7 @@ fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
     let sim = Sim::new(cfg)?;
     // The home pose, each environment driven towards its own nearby target.
     let qpos = cfg.control.default_qpos.repeat(n);
-    let ctrl = bench_targets(&qpos);
+    let ctrl = crate::sim::bench_targets(&qpos);
     let state = sim.state(n)?;
     state.set_qpos(sim.gpu, &qpos);
     state.set_ctrl(sim.gpu, &ctrl);
@@ -382,11 +384,6 @@ fn physics(cfg: &Config, args: &Args, n: usize) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// PD targets near `qpos`, different in every slot, so no two environments move alike.
-pub fn bench_targets(qpos: &[f32]) -> Vec<f32> {
-    qpos.iter().enumerate().map(|(i, q)| q + 0.3 * ((i as f32) * 0.7).sin()).collect()
 }
 
 /// The same control steps through the CPU twins, until `budget` or `max_steps`.

@@ -2,7 +2,7 @@
 //! own ETA) kept under the per-iteration lines; off a terminal (a log file, CI), one plain line per
 //! iteration with its progress. Other long work (evaluation, soak, benchmarks): a bar of steps.
 
-use crate::rl::runner::{Report, hms, plain_line};
+use crate::rl::runners::{Report, hms, plain_line};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// A bar of `len` steps named `prefix` on stderr, hidden where stderr is no terminal.

@@ -4,17 +4,20 @@
 
 use super::InputError;
 use super::progress::Progress;
-use crate::config::{Config, PpoConfig};
-use crate::rl::bc::{Bc, Buffer};
+use crate::config::Config;
+use crate::gpu::NnDevice;
+use crate::rl::Stage;
+use crate::rl::algorithms::Bc;
+use crate::rl::algorithms::Ppo;
 use crate::rl::checkpoint;
-use crate::rl::distill::Distiller;
 use crate::rl::env::{VecEnv, VisionEnv};
-use crate::rl::ppo::Ppo;
-use crate::rl::runner::Runner;
+use crate::rl::runners::Distiller;
+use crate::rl::runners::Runner;
+use crate::rl::storage::Buffer;
 use crate::task::grasp::GraspEnv;
 use crate::task::stereo::StereoGrasp;
 use anyhow::{Context, Result};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -51,50 +54,6 @@ pub struct Args {
     /// Parent folder of the log folders.
     #[arg(long, default_value = "logs")]
     pub logs: PathBuf,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
-pub enum Stage {
-    Rl,
-    Bc,
-}
-
-impl Stage {
-    /// The log folder's suffix: logs/<experiment>_<stage>.
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Rl => "rl",
-            Stage::Bc => "bc",
-        }
-    }
-
-    /// Its checkpoints' file prefix: model_<iter>.ckpt, checkpoint_<iter>.ckpt.
-    pub fn checkpoints(self) -> &'static str {
-        match self {
-            Stage::Rl => checkpoint::TEACHER,
-            Stage::Bc => checkpoint::STUDENT,
-        }
-    }
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
-pub enum NnDevice {
-    Auto,
-    Gpu,
-    Cpu,
-}
-
-impl NnDevice {
-    /// The networks' device, and whether it is Burn's CPU backend (auto: when the GPU is a software
-    /// one, where Burn's CPU backend runs these small networks faster).
-    pub fn pick(self, gpu: &crate::gpu::Gpu) -> (burn::tensor::Device, bool) {
-        let on_cpu = match self {
-            NnDevice::Auto => gpu.adapter.device_type == burn::backend::wgpu::wgpu::DeviceType::Cpu,
-            NnDevice::Gpu => false,
-            NnDevice::Cpu => true,
-        };
-        (if on_cpu { burn::tensor::Device::flex() } else { gpu.device.clone() }, on_cpu)
-    }
 }
 
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
@@ -172,33 +131,8 @@ fn on_ctrl_c(stop: Arc<AtomicBool>) -> Result<()> {
     .context("cannot install the Ctrl-C handler")
 }
 
-/// The teacher to distil and the PPO configuration that sizes it: --teacher, or the newest
-/// model_<iter>.ckpt of logs/<exp>_rl; the config.toml beside it where there is one, else `cfg`'s.
-pub(super) fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) -> Result<(PathBuf, PpoConfig)> {
-    let input = |m: String| InputError::msg(m);
-    let path = match teacher {
-        Some(f) if f.is_file() => f.to_path_buf(),
-        Some(f) => return Err(input(format!("teacher {} not found", f.display()))),
-        None => {
-            let rl = logs.join(format!("{}_rl", cfg.ppo.experiment));
-            match checkpoint::list(&rl, checkpoint::TEACHER).pop() {
-                Some((_, p)) => p,
-                None => {
-                    return Err(input(format!(
-                        "no teacher: no model_<iter>.ckpt in {}; train one first (grasp-gpu train --stage rl) or pass --teacher FILE",
-                        rl.display()
-                    )));
-                }
-            }
-        }
-    };
-    let beside = path.parent().unwrap_or(Path::new(".")).join("config.toml");
-    let ppo = if beside.is_file() { Config::load(&beside)?.ppo } else { cfg.ppo.clone() };
-    Ok((path, ppo))
-}
-
 fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
-    let (teacher_path, teacher_cfg) = find_teacher(&cfg, args.teacher.as_deref(), &args.logs)?;
+    let (teacher_path, teacher_cfg) = checkpoint::find_teacher(&cfg, args.teacher.as_deref(), &args.logs)?;
     let b = &cfg.bc;
     let env = StereoGrasp::new(&cfg, b.num_envs).map_err(InputError::wrap)?;
     let gpu = env.env.sim.gpu;

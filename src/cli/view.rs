@@ -3,9 +3,10 @@
 //! teacher, or the student; `c` switches to what the student's cameras see.
 
 use super::InputError;
-use super::eval::{Inputs, Pace, Policy, Source, inputs, settle};
-use super::train::Stage;
+use super::eval::{Pace, Source};
 use crate::config::Config;
+use crate::eval::{Inputs, Policy, inputs, settle};
+use crate::rl::Stage;
 use crate::rl::env::VecEnv;
 use crate::task::grasp::GraspEnv;
 use crate::viewer::Show;
@@ -79,9 +80,9 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         Driver::Bc => Some(Stage::Bc),
     };
     let inp = match stage {
-        Some(stage) => inputs(base, stage, &args.source)?,
+        Some(stage) => inputs(base, stage, &args.source.select())?,
         None => {
-            let (cfg, n_env) = settle(base.clone(), &args.source)?;
+            let (cfg, n_env) = settle(base.clone(), &args.source.select())?;
             Inputs { cfg, checkpoint: Default::default(), dir: std::path::PathBuf::from("."), n_env, trained_weights: false }
         }
     };

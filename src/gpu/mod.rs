@@ -110,3 +110,24 @@ impl Gpu {
         cubecl::future::block_on(self.client.sync()).map_err(|e| anyhow::anyhow!("GPU error: {e:?}"))
     }
 }
+
+/// Where the networks run (train, eval, view, bench).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
+pub enum NnDevice {
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+impl NnDevice {
+    /// The networks' device, and whether it is Burn's CPU backend (auto: when the GPU is a software
+    /// one, where Burn's CPU backend runs these small networks faster).
+    pub fn pick(self, gpu: &Gpu) -> (burn::tensor::Device, bool) {
+        let on_cpu = match self {
+            NnDevice::Auto => gpu.adapter.device_type == burn::backend::wgpu::wgpu::DeviceType::Cpu,
+            NnDevice::Gpu => false,
+            NnDevice::Cpu => true,
+        };
+        (if on_cpu { burn::tensor::Device::flex() } else { gpu.device.clone() }, on_cpu)
+    }
+}

@@ -1,7 +1,7 @@
 //! Checkpoints: one file holds the networks, the optimizer state, the iteration, the learning rate and
 //! the architecture it was made for; written to a temporary file and renamed, so a crash never leaves
 //! a half-written checkpoint under the final name. The teacher's are model_<iter>.ckpt, the student's
-//! checkpoint_<iter>.ckpt (src/rl/distill.rs), in the same layout.
+//! checkpoint_<iter>.ckpt (src/rl/runners/distill.rs), in the same layout.
 //!
 //! Layout: b"GRASPCK1", then length-prefixed (u64 little-endian) blocks: a JSON header, the
 //! networks (Burn's module record bytes), the optimizer (Burn's optimizer record bytes) and, in a
@@ -10,9 +10,11 @@
 //! refused, not loaded with damaged weights (files written before the checksum existed end after
 //! the blocks).
 
-use super::nets::ActorCritic;
-use super::ppo::Ppo;
-use crate::config::PpoConfig;
+use super::algorithms::Ppo;
+use super::algorithms::optim::adam;
+use super::crc32c::crc32c;
+use super::networks::ActorCritic;
+use crate::config::{Config, InputError, PpoConfig};
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::store::ModuleRecord;
@@ -70,7 +72,7 @@ pub(crate) fn write_file(path: &Path, magic: &[u8; 8], blocks: &[&[u8]]) -> Resu
         out.extend((block.len() as u64).to_le_bytes());
         out.extend(*block);
     }
-    out.extend(super::tensorboard::crc32c(&out).to_le_bytes());
+    out.extend(crc32c(&out).to_le_bytes());
     let tmp = path.with_extension("partial");
     std::fs::write(&tmp, &out).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
@@ -98,7 +100,7 @@ pub(crate) fn read_file(path: &Path, magic: &[u8; 8], counts: std::ops::RangeInc
     }
     match &data[at..] {
         [] => {} // written before the checksum
-        crc if crc.len() == 4 && super::tensorboard::crc32c(&data[..at]).to_le_bytes() == crc => {}
+        crc if crc.len() == 4 && crc32c(&data[..at]).to_le_bytes() == crc => {}
         crc if crc.len() == 4 => bail!("{file} is corrupt (its checksum does not match)"),
         _ => bail!("{file} is corrupt ({} unexpected bytes after its blocks)", data.len() - at),
     }
@@ -159,7 +161,7 @@ pub fn load_record<M: Module>(path: &Path, model: M, bytes: Vec<u8>) -> Result<M
 
 /// Loads an optimizer record's bytes into `opt` (left as a fresh Adam if they do not load).
 pub fn load_optimizer(path: &Path, opt: &mut burn::optim::ModuleOptimizer, bytes: Vec<u8>) -> Result<()> {
-    let held = std::mem::replace(opt, super::ppo::adam().init());
+    let held = std::mem::replace(opt, adam().init());
     *opt = held.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{}: bad optimizer record: {e:?}", path.display()))?;
     Ok(())
 }
@@ -206,4 +208,29 @@ pub fn list(dir: &Path, prefix: &str) -> Vec<(usize, PathBuf)> {
 
 pub fn path(dir: &Path, prefix: &str, iteration: usize) -> PathBuf {
     dir.join(format!("{prefix}_{iteration}.ckpt"))
+}
+
+/// The teacher to distil and the PPO configuration that sizes it: --teacher, or the newest
+/// model_<iter>.ckpt of logs/<exp>_rl; the config.toml beside it where there is one, else `cfg`'s.
+pub fn find_teacher(cfg: &Config, teacher: Option<&Path>, logs: &Path) -> Result<(PathBuf, PpoConfig)> {
+    let input = |m: String| InputError::msg(m);
+    let path = match teacher {
+        Some(f) if f.is_file() => f.to_path_buf(),
+        Some(f) => return Err(input(format!("teacher {} not found", f.display()))),
+        None => {
+            let rl = logs.join(format!("{}_rl", cfg.ppo.experiment));
+            match list(&rl, TEACHER).pop() {
+                Some((_, p)) => p,
+                None => {
+                    return Err(input(format!(
+                        "no teacher: no model_<iter>.ckpt in {}; train one first (grasp-gpu train --stage rl) or pass --teacher FILE",
+                        rl.display()
+                    )));
+                }
+            }
+        }
+    };
+    let beside = path.parent().unwrap_or(Path::new(".")).join("config.toml");
+    let ppo = if beside.is_file() { Config::load(&beside)?.ppo } else { cfg.ppo.clone() };
+    Ok((path, ppo))
 }

@@ -10,7 +10,7 @@
 //! (the odd indices are the ReLUs of torch's nn.Sequential; the store renumbers them 0, 1, 2, 3). The
 //! critic is not read: evaluation and distillation only need the policy.
 
-use super::nets::ActorCritic;
+use super::networks::ActorCritic;
 use anyhow::{Result, bail};
 use burn::store::{ModuleSnapshot, PytorchStore};
 use std::path::Path;

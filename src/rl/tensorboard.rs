@@ -3,6 +3,7 @@
 //! messages. Only scalars (`Summary.Value.simple_value`) are needed, so the encoder is a few lines and
 //! the project carries no protobuf dependency.
 
+use super::crc32c::crc32c;
 use anyhow::{Context, Result};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -186,18 +187,6 @@ fn fields(mut b: &[u8]) -> Option<Vec<(u32, Field<'_>)>> {
     Some(out)
 }
 
-/// CRC-32C (Castagnoli), bitwise: the records are small and few.
-pub fn crc32c(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in data {
-        crc ^= b as u32;
-        for _ in 0..8 {
-            crc = if crc & 1 == 1 { (crc >> 1) ^ 0x82F6_3B78 } else { crc >> 1 };
-        }
-    }
-    !crc
-}
-
 fn masked_crc(data: &[u8]) -> u32 {
     let c = crc32c(data);
     c.rotate_right(15).wrapping_add(0xa282_ead8)
@@ -206,11 +195,6 @@ fn masked_crc(data: &[u8]) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn crc32c_matches_the_standard_check_value() {
-        assert_eq!(crc32c(b"123456789"), 0xE306_9283);
-    }
 
     #[test]
     fn records_are_framed_and_checksummed() {

@@ -114,3 +114,9 @@ impl Sim {
         Ok(State::new(self.gpu, &self.model, self.free_box, n_env))
     }
 }
+
+/// PD targets near `qpos`, different in every slot, so no two environments move alike: what the
+/// physics benchmarks (`grasp-gpu bench physics`, `cargo bench`) step towards.
+pub fn bench_targets(qpos: &[f32]) -> Vec<f32> {
+    qpos.iter().enumerate().map(|(i, q)| q + 0.3 * ((i as f32) * 0.7).sin()).collect()
+}

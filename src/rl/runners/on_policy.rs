@@ -3,16 +3,19 @@
 //! environments (Burn's CPU backend when the GPU is a software one): then observations come in and
 //! actions go out once per step, the only copies.
 
-use super::checkpoint;
-use super::env::VecEnv;
-use super::ppo::{Ppo, Rollout, UpdateStats};
-use super::tensorboard::EventWriter;
+use super::{Report, keep, save_or_stop};
+use crate::rl::algorithms::Ppo;
+use crate::rl::algorithms::ppo::UpdateStats;
+use crate::rl::checkpoint;
+use crate::rl::env::VecEnv;
+use crate::rl::storage::Rollout;
+use crate::rl::tensorboard::EventWriter;
 use anyhow::{Context, Result};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 pub struct Runner<E: VecEnv> {
@@ -36,64 +39,6 @@ struct Episodes {
     length: Tensor<1>,
     ret: Tensor<1>,
     terms: Vec<(&'static str, Tensor<1>)>,
-}
-
-/// A copy the environment's next step cannot overwrite (its tensors view its own buffers), made by
-/// an op on the networks' device. Moving to another device copies already, but the op's fresh
-/// buffer is kept on purpose: without it the default teacher run rounds differently from the first
-/// iterations on (to_device's host buffer versus flex's own) and, the recipe being chaotic, went
-/// from 0.85 to a collapse (0.43 at iteration 80, 0.15 at 114). See the issue 7 note.
-pub(crate) fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
-    t.to_device(device).mul_scalar(1.0)
-}
-
-/// Where a training loop reports: one summary per iteration with its progress, and notes.
-pub trait Report {
-    /// `summary`: the iteration's figures; `elapsed_s`, `eta_s`: training time so far and to `until`.
-    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64);
-    /// Anything else ("saved ...").
-    fn note(&mut self, line: &str);
-}
-
-/// Seconds as h:m:s ("00:25:12", "1d 09:03:44").
-pub fn hms(seconds: f64) -> indicatif::FormattedDuration {
-    indicatif::FormattedDuration(std::time::Duration::from_secs_f64(seconds.max(0.0)))
-}
-
-/// The iteration's line as plain text, progress included: "12/300 | <summary> | elapsed 00:01:03 ETA 00:25:12".
-pub fn plain_line(iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) -> String {
-    format!("{iteration}/{until} | {summary} | elapsed {} ETA {}", hms(elapsed_s), hms(eta_s))
-}
-
-/// A closure gets every line as plain text.
-impl<F: FnMut(&str)> Report for F {
-    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) {
-        self(&plain_line(iteration, until, summary, elapsed_s, eta_s));
-    }
-    fn note(&mut self, line: &str) {
-        self(line);
-    }
-}
-
-/// The end of a training iteration: a checkpoint every `interval` iterations, at `until` and after
-/// Ctrl-C (`stop`); true when the loop must stop.
-pub(crate) fn save_or_stop(
-    iteration: usize,
-    until: usize,
-    interval: usize,
-    stop: &AtomicBool,
-    save: impl FnOnce() -> Result<PathBuf>,
-    log: &mut impl Report,
-) -> Result<bool> {
-    let stopping = stop.load(Ordering::SeqCst);
-    if iteration.is_multiple_of(interval) || iteration == until || stopping {
-        let p = save()?;
-        log.note(&format!("saved {}", p.display()));
-    }
-    if stopping {
-        log.note("interrupted: checkpoint saved, stopping");
-    }
-    Ok(stopping)
 }
 
 impl<E: VecEnv> Runner<E> {

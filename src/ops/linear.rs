@@ -25,7 +25,7 @@ use burn::tensor::Tensor;
 use burn::tensor::activation;
 use rayon::prelude::*;
 
-use super::conv::{matmul, on_flex, tensor, values};
+use super::{matmul, on_flex, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait DenseBackend: Backend {

@@ -7,14 +7,16 @@
 //! student, its optimizer and its buffer (a buffer.bin made for another buffer size is left, and the
 //! buffer refills).
 
-use super::bc::{Batch, Bc, Buffer, Ema, dagger, hand_near_box};
-use super::checkpoint::{self, Blocks, STUDENT};
-use super::env::VisionEnv;
-use super::nets::Mlp;
-use super::ppo::permutation;
-use super::runner::{Report, keep, save_or_stop};
-use super::tensorboard::EventWriter;
+use super::{Report, keep, save_or_stop};
 use crate::config::BcConfig;
+use crate::rl::algorithms::Bc;
+use crate::rl::algorithms::bc::{Ema, dagger, hand_near_box};
+use crate::rl::algorithms::optim::permutation;
+use crate::rl::checkpoint::{self, Blocks, STUDENT};
+use crate::rl::env::VisionEnv;
+use crate::rl::networks::Mlp;
+use crate::rl::storage::{Batch, Buffer};
+use crate::rl::tensorboard::EventWriter;
 use anyhow::{Context, Result, bail};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};

@@ -3,8 +3,8 @@
 //! each activation, every one into a freshly allocated tensor (262 MB for the first layer of a
 //! 1000-sample batch, both views), and the page faults of those allocations were the largest single
 //! cost left in the update; fused, the forward writes one tensor and the backward one. The backward
-//! recomputes the normalised input from the input (no saved copy). Other backends keep Burn's ops.
-//! Tested against that composition in src/rl/bc.rs.
+//! recomputes the normalised input from the input (no saved copy). Other backends keep Burn's ops
+//! (`batch_norm`, then ReLU), which the tests hold it to.
 //!
 //! | tensor      | shape         | meaning                                            |
 //! |-------------|---------------|----------------------------------------------------|
@@ -21,10 +21,12 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
+use burn::nn::BatchNorm;
 use burn::tensor::Tensor;
+use burn::tensor::activation::relu;
 use rayon::prelude::*;
 
-use super::conv::{tensor, values};
+use super::{on_flex, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait BnReluBackend: Backend {
@@ -46,6 +48,52 @@ pub trait BnReluBackend: Backend {
         grad: FloatTensor<Self>,
         eps: f32,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+}
+
+/// `norm.forward(x)`, whose training path computes the batch statistics as means over the
+/// contiguous pixels, then over the batch: Burn's op swaps the batch and channel axes first, which
+/// copies the whole activation (twice forward, twice backward). Without the copies a 1000-sample
+/// update took 5.25 s instead of 5.69 s on 2 cores (bench bc, alternated twice).
+pub fn batch_norm(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
+    if !trains(norm, &x) {
+        return norm.forward(x);
+    }
+    let [n, c, h, w] = x.dims();
+    let flat = x.reshape([n, c, h * w]);
+    let mean = flat.clone().mean_dim(2).mean_dim(0); // (1, c, 1)
+    let centred = flat - mean.clone();
+    let var = centred.clone().square().mean_dim(2).mean_dim(0); // biased, as Burn's
+    let scale = (var.clone() + norm.epsilon).sqrt().recip() * norm.gamma.val().reshape([1, c, 1]);
+    let out = centred * scale + norm.beta.val().reshape([1, c, 1]);
+    update_running(norm, mean.reshape([c]), var.reshape([c]));
+    out.reshape([n, c, h, w])
+}
+
+/// A layer's BatchNorm, then ReLU. Training on the CPU backend, one fused op (bn_relu below);
+/// elsewhere Burn's ops (`batch_norm`, `relu`).
+pub fn norm_relu(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
+    if trains(norm, &x) && on_flex(&x.device()) {
+        let (y, mean, var) = bn_relu(x, norm.gamma.val(), norm.beta.val(), norm.epsilon as f32);
+        update_running(norm, mean, var);
+        return y;
+    }
+    relu(batch_norm(norm, x))
+}
+
+/// Whether `norm` takes the batch's statistics for `x` (training, with a graph), not its running ones.
+fn trains(norm: &BatchNorm, x: &Tensor<4>) -> bool {
+    x.device().is_autodiff() && norm.training.is_enabled()
+}
+
+/// BatchNorm's running averages after a training batch with these statistics (c).
+fn update_running(norm: &BatchNorm, mean: Tensor<1>, var: Tensor<1>) {
+    let m = norm.momentum;
+    let running = |state: &burn::module::RunningState<Tensor<1>>, batch: Tensor<1>| {
+        let old = state.value_sync().to_device(&batch.device());
+        state.update((old.mul_scalar(1.0 - m) + batch.detach().mul_scalar(m)).detach());
+    };
+    running(&norm.running_mean, mean);
+    running(&norm.running_var, var);
 }
 
 /// BatchNorm with the batch's statistics, then ReLU, on Flex tensors: (y, mean, var); y is
@@ -238,5 +286,79 @@ impl<B: Backend + BnReluBackend, C: CheckpointStrategy> BnReluBackend for Autodi
         let i = Self::inner;
         let (dx, dg, db) = B::bn_relu_backward(i(x), i(gamma), i(beta), i(mean), i(var), i(grad), eps);
         (Self::from_inner(dx), Self::from_inner(dg), Self::from_inner(db))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::vals;
+    use burn::nn::BatchNormConfig;
+    use burn::tensor::{Device, Distribution, TensorData};
+
+    /// Runs `ours` and `reference` on one input of `shape` through two equal BatchNorms (gamma and
+    /// beta off their defaults when `custom`, so that a ReLU cuts some outputs and not others) and
+    /// checks the outputs, the input, gamma and beta gradients and both running statistics agree
+    /// within `tol` (|a - b| < tol (1 + |b|)); returns the reference's output.
+    fn compare_norms(
+        shape: [usize; 4],
+        custom: bool,
+        tol: f32,
+        ours: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>,
+        reference: impl Fn(&BatchNorm, Tensor<4>) -> Tensor<4>,
+    ) -> Vec<f32> {
+        let dev = Device::flex().autodiff();
+        let c = shape[1];
+        let init = || {
+            let mut b = BatchNormConfig::new(c).init(&dev);
+            if custom {
+                let param = |f: fn(f32) -> f32| {
+                    Tensor::<1>::from_data(TensorData::new((0..c).map(|i| f(i as f32)).collect::<Vec<_>>(), [c]), &dev).require_grad()
+                };
+                b.gamma = b.gamma.map(|_| param(|i| 0.5 + i * 0.3));
+                b.beta = b.beta.map(|_| param(|i| i * 0.2 - 0.3));
+            }
+            b
+        };
+        let (a_norm, b_norm) = (init(), init());
+        let x = Tensor::<4>::random(shape, Distribution::Normal(0.7, 2.0), &dev).require_grad();
+        let weight = Tensor::<4>::random(shape, Distribution::Uniform(-1.0, 1.0), &dev);
+        let grads = |out: Tensor<4>| (out * weight.clone()).sum().backward();
+        let (a, b) = (ours(&a_norm, x.clone()), reference(&b_norm, x.clone()));
+        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+            let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())).fold(0f32, f32::max);
+            assert!(worst < tol, "{what} ({shape:?}): off by {worst}");
+        };
+        let out = vals(b.clone().without_autodiff());
+        close(vals(a.clone().without_autodiff()), out.clone(), "output");
+        let (ga, gb) = (grads(a), grads(b));
+        close(vals(x.grad(&ga).unwrap()), vals(x.grad(&gb).unwrap()), "input gradient");
+        close(vals(a_norm.gamma.val().grad(&ga).unwrap()), vals(b_norm.gamma.val().grad(&gb).unwrap()), "gamma gradient");
+        close(vals(a_norm.beta.val().grad(&ga).unwrap()), vals(b_norm.beta.val().grad(&gb).unwrap()), "beta gradient");
+        // value_sync: `value()` gives what the state held before this thread's updates.
+        close(
+            vals(a_norm.running_mean.value_sync().without_autodiff()),
+            vals(b_norm.running_mean.value_sync().without_autodiff()),
+            "running mean",
+        );
+        close(
+            vals(a_norm.running_var.value_sync().without_autodiff()),
+            vals(b_norm.running_var.value_sync().without_autodiff()),
+            "running variance",
+        );
+        out
+    }
+
+    #[test]
+    fn batch_norm_matches_burns_forward_gradients_and_running_statistics() {
+        compare_norms([5, 3, 4, 6], false, 1e-4, batch_norm, |b, x| b.forward(x));
+    }
+
+    #[test]
+    fn the_fused_norm_and_relu_match_burns_batch_norm_then_relu() {
+        for shape in [[5, 3, 4, 6], [4, 8, 16, 16]] {
+            let out = compare_norms(shape, true, 2e-4, norm_relu, |b, x| relu(b.forward(x)));
+            assert!(out.contains(&0.0), "ReLU cuts some");
+        }
     }
 }

@@ -1,7 +1,7 @@
 //! The teacher's networks (docs/recipe.md, stage 1): separate actor and critic MLPs with ReLU, and a Gaussian
 //! policy with one learned standard deviation per action dimension ("scalar" std, as rsl_rl).
 
-use super::linear::dense;
+use crate::ops::linear::dense;
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
@@ -20,6 +20,11 @@ impl Mlp {
     pub fn new(input: usize, hidden: &[usize], output: usize, dev: &Device) -> Self {
         let dims: Vec<usize> = std::iter::once(input).chain(hidden.iter().copied()).chain(std::iter::once(output)).collect();
         Self { layers: dims.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(dev)).collect() }
+    }
+
+    /// Its layers, input first.
+    pub fn layers(&self) -> &[Linear] {
+        &self.layers
     }
 
     /// The widths of the hidden layers.

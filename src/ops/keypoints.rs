@@ -1,9 +1,9 @@
-//! The student's keypoints (a spatial softmax, see `bc::keypoints`) as one Burn backend extension op
+//! The student's keypoints (a spatial softmax, `keypoints`), on Flex as one Burn backend extension op
 //! on the CPU backend (Flex). Composed of Burn's ops, the softmax, the two expectations and their
 //! backward make about two dozen passes over the last convolution's maps, each into a new tensor; here
 //! a map's 16 x 16 values stay in cache: the forward reads the maps once and writes only the
 //! coordinates, the backward reads them once more (recomputing the softmax) and writes their
-//! gradient. Other backends keep Burn's ops; tested against them in src/rl/bc.rs.
+//! gradient. Other backends keep Burn's ops (`spatial_softmax`), which the tests hold it to.
 //!
 //! | tensor | shape         | meaning                                                        |
 //! |--------|---------------|----------------------------------------------------------------|
@@ -19,10 +19,34 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
-use burn::tensor::Tensor;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::conv::{tensor, values};
+use super::{on_flex, tensor, values};
+
+/// A spatial softmax (Levine et al., 2016): for each channel of x (n, c, h, w), the expected
+/// (column, row) position, in [-1, 1], under a softmax of gain * x over the map: (n, 2c), all columns
+/// first. Average pooling keeps how much of a feature each cell holds, not where in the cell it is;
+/// this keeps the position to a fraction of a cell (10 cm of the box's depth is about 2 pixels of a view).
+/// On the CPU one fused op (`fused`), elsewhere Burn's.
+pub fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
+    if on_flex(&x.device()) {
+        return fused(x, gain);
+    }
+    spatial_softmax(x, gain)
+}
+
+/// The keypoints of Burn's ops.
+fn spatial_softmax(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
+    let [n, c, h, w] = x.dims();
+    let p = softmax(x.reshape([n, c, h * w]) * gain.reshape([1, c, 1]), 2);
+    let map = |g: Vec<f32>| Tensor::<3>::from_data(TensorData::new(g, [1, 1, h * w]), &p.device());
+    let (u, v) = grid(h, w);
+    let (u, v) = (map(u), map(v));
+    let expect = |g: Tensor<3>| (p.clone() * g).sum_dim(2).reshape([n, c]);
+    Tensor::cat(vec![expect(u), expect(v)], 1)
+}
 
 #[backend_extension(Flex, Autodiff)]
 pub trait KeypointsBackend: Backend {
@@ -34,7 +58,7 @@ pub trait KeypointsBackend: Backend {
 }
 
 /// The keypoints of Flex tensors; differentiable with respect to x and the gains.
-pub fn keypoints(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
+fn fused(x: Tensor<4>, gain: Tensor<1>) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as KeypointsBackend>::keypoints(x.into_dispatch(), gain.into_dispatch()))
 }
 
@@ -57,7 +81,7 @@ fn softmax_expect(x: &[f32], gain: f32, u: &[f32], v: &[f32], p: &mut [f32]) -> 
 }
 
 /// The maps' coordinates: column, then row, of every position (h w each).
-pub(super) fn grid(h: usize, w: usize) -> (Vec<f32>, Vec<f32>) {
+pub fn grid(h: usize, w: usize) -> (Vec<f32>, Vec<f32>) {
     ((0..h * w).map(|k| coordinate(k % w, w)).collect(), (0..h * w).map(|k| coordinate(k / w, h)).collect())
 }
 
@@ -164,5 +188,34 @@ impl<B: Backend + KeypointsBackend, C: CheckpointStrategy> KeypointsBackend for 
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         let (dx, dgain) = B::keypoints_backward(Self::inner(x), Self::inner(gain), Self::inner(grad));
         (Self::from_inner(dx), Self::from_inner(dgain))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::vals;
+    use burn::tensor::{Device, Distribution};
+
+    #[test]
+    fn fused_keypoints_match_burns_ops_and_their_gradients() {
+        let dev = Device::flex().autodiff();
+        // A non-square map, gains of both signs and one far from 1, a channel with a sharp peak.
+        let (n, c, h, w) = (3, 4, 5, 7);
+        let mut x = Tensor::<4>::random([n, c, h, w], Distribution::Normal(0.5, 1.5), &dev).into_data().try_to_vec::<f32>().unwrap();
+        x[2 * h * w + 9] = 12.0;
+        let x = Tensor::<4>::from_data(TensorData::new(x, [n, c, h, w]), &dev).require_grad();
+        let gain = Tensor::<1>::from_data(TensorData::new(vec![1.0f32, 0.3, 2.5, -0.8], [c]), &dev).require_grad();
+        let (ours, burns) = (fused(x.clone(), gain.clone()), spatial_softmax(x.clone(), gain.clone()));
+        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+            let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / (1e-3 + q.abs())).fold(0f32, f32::max);
+            assert!(a.len() == b.len() && worst < 1e-4, "{what}: off by {worst}");
+        };
+        close(vals(ours.clone().without_autodiff()), vals(burns.clone().without_autodiff()), "keypoints");
+        // A random weighting of the coordinates, so that every one's gradient differs.
+        let probe = Tensor::<2>::random([n, 2 * c], Distribution::Uniform(-1.0, 1.0), &dev);
+        let (g_ours, g_burn) = ((ours * probe.clone()).sum().backward(), (burns * probe).sum().backward());
+        close(vals(x.grad(&g_ours).unwrap()), vals(x.grad(&g_burn).unwrap()), "the maps' gradient");
+        close(vals(gain.grad(&g_ours).unwrap()), vals(gain.grad(&g_burn).unwrap()), "the gains' gradient");
     }
 }

@@ -19,11 +19,14 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::flex::{FlexTensor, Layout};
+use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
-use burn::tensor::{DType, Device, Shape, Tensor};
+use burn::nn::conv::Conv2d;
+use burn::tensor::Tensor;
 use rayon::prelude::*;
+
+use super::{matmul, on_flex, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait Conv3x3Backend: Backend {
@@ -35,9 +38,12 @@ pub trait Conv3x3Backend: Backend {
     fn conv3x3_grad_input(weight: FloatTensor<Self>, grad: FloatTensor<Self>, h: usize, w: usize, stride: usize) -> FloatTensor<Self>;
 }
 
-/// Whether tensors on `dev` run on Flex (with or without autodiff): where this convolution applies.
-pub fn on_flex(dev: &Device) -> bool {
-    *dev == Device::flex() || *dev == Device::flex().autodiff()
+/// `c` (3 x 3, padding 1, a bias) applied to x: our kernels on Flex, Burn's conv2d elsewhere.
+pub fn conv(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    match (&c.bias, on_flex(&x.device())) {
+        (Some(b), true) => conv3x3(x, c.weight.val(), b.val(), c.stride[0]),
+        _ => c.forward(x),
+    }
 }
 
 /// The convolution on Flex tensors; differentiable with respect to all three inputs.
@@ -48,20 +54,6 @@ pub fn conv3x3(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>, stride: usize) 
 /// Output size of a 3 x 3 convolution with padding 1.
 fn out_len(len: usize, stride: usize) -> usize {
     (len - 1) / stride + 1
-}
-
-/// The contiguous f32 values of a Flex tensor, and its shape.
-pub(super) fn values(t: &FlexTensor) -> (Vec<usize>, std::borrow::Cow<'_, [f32]>) {
-    assert_eq!(t.dtype(), DType::F32, "the student's convolution runs in f32");
-    let shape = t.layout().shape().to_vec();
-    match t.as_slice::<f32>() {
-        Some(s) => (shape, std::borrow::Cow::Borrowed(s)),
-        None => (shape, std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().expect("contiguous").to_vec())),
-    }
-}
-
-pub(super) fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
-    FlexTensor::new(burn::tensor::Bytes::from_elems(v), Layout::contiguous(Shape::from(shape.to_vec())), DType::F32)
 }
 
 /// The sizes of one convolution.
@@ -146,49 +138,6 @@ impl Dims {
                 line[from..].iter_mut().step_by(self.s).zip(g).for_each(|(d, g)| *d += g);
             }
         });
-    }
-}
-
-/// dst (m, n) = a (m, k) b (k, n) [+ dst], every matrix given by its row and column strides.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn matmul(
-    m: usize,
-    n: usize,
-    k: usize,
-    dst: &mut [f32],
-    a: (&[f32], isize, isize),
-    b: (&[f32], isize, isize),
-    accumulate: bool,
-) {
-    let (a, a_rs, a_cs) = a;
-    let (b, b_rs, b_cs) = b;
-    // Bounds: the last element each operand touches lies inside it.
-    let last = |rs: isize, cs: isize, r: usize, c: usize| (r.saturating_sub(1) as isize * rs + c.saturating_sub(1) as isize * cs) as usize;
-    assert!(dst.len() >= m * n && a.len() > last(a_rs, a_cs, m, k) && b.len() > last(b_rs, b_cs, k, n));
-    // SAFETY: the pointers and strides stay inside the slices (checked above); dst is borrowed
-    // mutably, so nothing aliases it.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.as_ptr(),
-            a_cs,
-            a_rs,
-            b.as_ptr(),
-            b_cs,
-            b_rs,
-            if accumulate { 1.0 } else { 0.0 },
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
     }
 }
 
@@ -328,6 +277,7 @@ impl<B: Backend + Conv3x3Backend, C: CheckpointStrategy> Conv3x3Backend for Auto
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::tensor::Device;
     use burn::tensor::Distribution;
     use burn::tensor::module::conv2d;
     use burn::tensor::ops::ConvOptions;
