@@ -45,6 +45,7 @@ mod wgsl_layouts {
 pub mod cli;
 pub mod config;
 pub mod eval;
+pub mod export;
 pub mod gpu;
 pub mod host;
 pub mod layout;

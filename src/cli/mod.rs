@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod eval;
+mod export;
 mod info;
 mod progress;
 mod render;
@@ -44,6 +45,9 @@ pub enum Command {
     /// eval.json and (--record) MP4 videos in the log folder. Where a display exists, a window shows
     /// it live (--headless: none).
     Eval(eval::Args),
+    /// Write the teacher's actor or the student as an ONNX model, with what a robot program needs to
+    /// drive it in its metadata (docs/deploy.md).
+    Export(export::Args),
     /// Show the scene live in a window, driven by no policy, the teacher or the student (keys and
     /// mouse as in eval's viewer).
     View(view::Args),
@@ -77,6 +81,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Render(args) => render::run(&cfg, args),
         Command::Train(args) => train::run(&cfg, args),
         Command::Eval(args) => eval::run(&cfg, args),
+        Command::Export(args) => export::run(&cfg, args),
         Command::Soak(args) => soak::run(&cfg, args),
         Command::View(args) => view::run(&cfg, args),
         Command::Config(_) => print_config(&cfg, cli.config.is_some()),
