@@ -7,6 +7,7 @@ mod common;
 use burn::tensor::{Device, Distribution, Tensor};
 use common::{bin, rejected};
 use grasp_gpu::config::{BcConfig, CameraConfig, Config};
+use grasp_gpu::ops::vals;
 use grasp_gpu::rl::algorithms::{Bc, Ppo};
 use grasp_gpu::rl::checkpoint;
 use grasp_gpu::rl::networks::Student;
@@ -14,15 +15,11 @@ use grasp_gpu::rl::runners::distill;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// An empty folder of its own for `name`.
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grasp-gpu-export-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::tmp("export", name);
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-fn vals<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().unwrap()
 }
 
 fn bytes(v: &[f32]) -> Vec<u8> {

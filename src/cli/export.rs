@@ -43,9 +43,6 @@ pub fn run(base: &Config, args: &Args) -> Result<()> {
         logs: args.logs.clone(),
         ..Select::default()
     };
-    if args.trained_weights && args.stage != Stage::Bc {
-        return Err(InputError::msg("--trained-weights picks a student's weights (--stage bc)"));
-    }
     let (cfg, ckpt, dir) = trained(base, args.stage, &select)?;
     let out = args.output.clone().unwrap_or_else(|| dir.join("policy.onnx"));
     let folder = out.parent().filter(|p| !p.as_os_str().is_empty()).map_or(PathBuf::from("."), PathBuf::from);

@@ -39,9 +39,6 @@ fn input(msg: String) -> anyhow::Error {
 pub fn inputs(base: &Config, stage: Stage, args: &Select) -> Result<Inputs> {
     let (cfg, checkpoint, dir) = trained(base, stage, args)?;
     let (cfg, n_env) = settle(cfg, args)?;
-    if args.trained_weights && stage != Stage::Bc {
-        return Err(input("--trained-weights picks a student's weights (--stage bc)".into()));
-    }
     Ok(Inputs { cfg, checkpoint, dir, n_env, trained_weights: args.trained_weights })
 }
 
@@ -89,6 +86,9 @@ pub fn trained(base: &Config, stage: Stage, args: &Select) -> Result<(Config, Pa
     } else {
         return Err(input(format!("no saved config.toml beside {}: evaluation runs the configuration training saved", ckpt.display())));
     };
+    if args.trained_weights && stage != Stage::Bc {
+        return Err(input("--trained-weights picks a student's weights (--stage bc)".into()));
+    }
     Ok((cfg, ckpt, dir))
 }
 

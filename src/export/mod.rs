@@ -12,24 +12,19 @@ pub mod onnx;
 
 use crate::config::{BcConfig, Config};
 use crate::ops::keypoints::grid;
+use crate::ops::vals;
 use crate::rl::networks::Mlp;
 use crate::rl::networks::student::{Encoder, Student};
 use anyhow::{Result, bail};
 use burn::nn::Linear;
-use burn::tensor::Tensor;
 use onnx::{Attr, Graph};
-
-/// Values of a tensor, row-major.
-fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 values")
-}
 
 /// One dense layer (Burn keeps the weight as (in, out), Gemm's B without transposing).
 fn linear(g: &mut Graph, l: &Linear, x: &str, relu: bool) -> String {
     let [i, o] = l.weight.dims();
-    let w = g.floats("weight", &[i, o], &values(l.weight.val()));
+    let w = g.floats("weight", &[i, o], &vals(l.weight.val()));
     let b = match &l.bias {
-        Some(b) => g.floats("bias", &[o], &values(b.val())),
+        Some(b) => g.floats("bias", &[o], &vals(b.val())),
         None => g.floats("bias", &[o], &vec![0.0; o]),
     };
     let y = g.op("Gemm", &[x, &w, &b], &[]);
@@ -57,9 +52,9 @@ fn encoder(g: &mut Graph, e: &Encoder, x: &str) -> Result<String> {
     for (c, n) in e.convs.iter().zip(&e.norms) {
         let w = c.weight.val();
         let dims = w.dims();
-        let w = g.floats("conv_weight", &dims, &values(w));
+        let w = g.floats("conv_weight", &dims, &vals(w));
         let Some(bias) = &c.bias else { bail!("a convolution without a bias") };
-        let b = g.floats("conv_bias", &[dims[0]], &values(bias.val()));
+        let b = g.floats("conv_bias", &[dims[0]], &vals(bias.val()));
         let s = c.stride[0] as i64;
         h = g.op(
             "Conv",
@@ -67,7 +62,7 @@ fn encoder(g: &mut Graph, e: &Encoder, x: &str) -> Result<String> {
             &[("kernel_shape", Attr::Ints(vec![3, 3])), ("pads", Attr::Ints(vec![1; 4])), ("strides", Attr::Ints(vec![s, s]))],
         );
         // BatchNormalization's inputs in its order: scale, bias, running mean, running variance
-        let stats = [n.gamma.val(), n.beta.val(), n.running_mean.value(), n.running_var.value()].map(values);
+        let stats = [n.gamma.val(), n.beta.val(), n.running_mean.value(), n.running_var.value()].map(vals);
         let [gamma, beta, mean, var] = stats.map(|v| g.floats("batch_norm", &[dims[0]], &v));
         h = g.op("BatchNormalization", &[&h, &gamma, &beta, &mean, &var], &[("epsilon", Attr::Float(n.epsilon as f32))]);
         h = g.op("Relu", &[&h], &[]);
@@ -87,7 +82,7 @@ pub fn student(s: &Student, cfg: &BcConfig, image: [usize; 3], metadata: &[(Stri
     let views = g.ints("shape", &[-1, 3, h as i64, w as i64]);
     let x = g.op("Reshape", &["images", &views], &[]);
     let maps = encoder(&mut g, &s.encoder, &x)?;
-    let c = cfg.conv_channels.last().copied().unwrap_or(3);
+    let c = Encoder::channels(cfg);
     // the last maps' size: each stride-2 convolution after the first halves it (padding 1)
     let (mut mh, mut mw) = (h, w);
     for conv in s.encoder.convs.iter().skip(1) {
@@ -103,7 +98,7 @@ pub fn student(s: &Student, cfg: &BcConfig, image: [usize; 3], metadata: &[(Stri
         // the spatial softmax: expected (column, row) of each channel, all columns first
         let flat = g.ints("shape", &[-1, c as i64, (mh * mw) as i64]);
         let flat = g.op("Reshape", &[&maps, &flat], &[]);
-        let gain = g.floats("keypoint_gain", &[1, c, 1], &values(gain.val()));
+        let gain = g.floats("keypoint_gain", &[1, c, 1], &vals(gain.val()));
         let scaled = g.op("Mul", &[&flat, &gain], &[]);
         let p = g.op("Softmax", &[&scaled], &[("axis", Attr::Int(2))]);
         let (u, v) = grid(mh, mw);

@@ -70,8 +70,7 @@ fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], a: (&[f32], isize, isiz
     }
 }
 
-/// A tensor's values (tests).
-#[cfg(test)]
-pub(crate) fn vals<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().unwrap()
+/// A tensor's values as f32, row-major (the exporter's weights, the tests' comparisons).
+pub fn vals<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 values")
 }

@@ -50,7 +50,8 @@ impl Encoder {
         Self { convs, norms, pool: AdaptiveAvgPool2dConfig::new([cfg.pool, cfg.pool]).init(), keypoint_gain }
     }
 
-    fn channels(cfg: &BcConfig) -> usize {
+    /// Channels of the last convolution.
+    pub(crate) fn channels(cfg: &BcConfig) -> usize {
         cfg.conv_channels.last().copied().unwrap_or(3)
     }
 
