@@ -1,5 +1,6 @@
 // The grasp task after the physics of a control step, one thread per environment: non-finite
-// check, episode counter, keypoint reward (before any reset), done / time_out, reset of done
+// check, episode counter, keypoint reward (before any reset), done / time_out (a knocked box ends
+// the episode without a time-out, where training has the box free), reset of done
 // environments (robot home, box at a random pose), then the 14-float privileged observation.
 // With opt.mode = RESET*, only the reset (of every environment) and the observation.
 // CPU twin: src/twin/grasp_task.rs. Dispatcher: src/task/grasp.rs, which writes this stage's `fn main`
@@ -10,7 +11,7 @@
 // |---------|------------|---------------|--------------------------------------------------|----------|
 // | 0       | dims       | Dims          | n_env, n_body, nq, nv                            |          |
 // | 1       | bodies     | (n_body) Body | the model                                        |          |
-// | 2       | opt        | TaskOpt       | mode, reset ranges, reward numbers, seed          |          |
+// | 2       | opt        | TaskOpt       | mode, reset ranges, reward and knock numbers, seed |          |
 // | 3       | home       | (nq)          | joint positions at reset                         | rad, m   |
 // | 4       | qpos       | (n_env, nq)   | joint positions (in, out at reset)               | rad, m   |
 // | 5       | qvel       | (n_env, nv)   | joint velocities (in, out at reset)              | rad/s    |
@@ -81,6 +82,21 @@ fn keypoint_distance(f: Fingers, bp: vec3<f32>, bq: vec4<f32>) -> f32 {
     return d;
 }
 
+// True where the box of environment env, at (bp, bq), has been knocked since its last reset
+// (`resets` so far): moved more than opt.knock_m in the table's plane from where the reset put it
+// (its draws again), or tipped. Box-free training only: elsewhere knock_m is 0.
+fn knocked(env: u32, resets: u32, bp: vec3<f32>, bq: vec4<f32>) -> bool {
+    if opt.knock_m <= 0.0 {
+        return false;
+    }
+    let c = (max(resets, 1u) - 1u) * DRAWS_PER_RESET;
+    let u = vec2<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u));
+    let start = opt.box_lo.xy + (opt.box_hi.xy - opt.box_lo.xy) * u;
+    // at reset the box's z axis is vertical (face down)
+    let up = quat_rotate(bq, vec3<f32>(0.0, 0.0, 1.0));
+    return length(bp.xy - start) > opt.knock_m || abs(up.z) < opt.knock_cos;
+}
+
 // The step of environment env up to its observation, with the fingers f at its qpos: non-finite
 // check, counter, reward, done / time_out, and the reset where due. True where it reset: then qpos
 // holds the home position.
@@ -111,8 +127,9 @@ fn advance(env: u32, f: Fingers) -> bool {
         } else {
             atomicAdd(&nonfinite[0], 1u);
         }
-        tout = ok && ep.len > opt.max_len;
-        reset = tout || !ok;
+        let knock = ok && knocked(env, ep.resets, bp, bq);
+        tout = ok && !knock && ep.len > opt.max_len;
+        reset = tout || !ok || knock;
         ep.sum += r;
     }
     reward[env] = r;

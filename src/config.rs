@@ -221,8 +221,14 @@ pub struct TaskConfig {
     pub box_density: f32,
     /// Coulomb friction against the ground.
     pub box_friction: f32,
-    /// false: the box stays where reset put it (training); true: a free body on the ground (evaluation).
+    /// true: a free body on the ground (evaluation always); false: the box stays where reset put it
+    /// (the reference's training).
     pub box_free: bool,
+    /// With the box free in training: an episode ends (no time-out, so no bootstrap) once the box has
+    /// moved more than knock_m (m) in the table's plane from where the reset put it, or tipped by
+    /// more than knock_deg; 0 never ends one. Evaluation never ends an episode early.
+    pub knock_m: f32,
+    pub knock_deg: f32,
 }
 
 impl Default for TaskConfig {
@@ -241,7 +247,9 @@ impl Default for TaskConfig {
             box_size: [0.08, 0.03, 0.06],
             box_density: 600.0,
             box_friction: 1.0,
-            box_free: false,
+            box_free: true,
+            knock_m: 0.01,
+            knock_deg: 10.0,
         }
     }
 }
@@ -590,6 +598,9 @@ impl Config {
         {
             bail!("task.box_density must be > 0 and task.box_friction >= 0");
         }
+        if !(self.task.knock_m >= 0.0 && self.task.knock_deg > 0.0 && self.task.knock_deg <= 90.0) {
+            bail!("task.knock_m must be >= 0 and task.knock_deg in (0, 90] (got {} and {})", self.task.knock_m, self.task.knock_deg);
+        }
         let r = &self.render;
         let Some(first) = r.cameras.first() else { bail!("render.cameras must hold at least one camera") };
         for (i, cam) in r.cameras.iter().enumerate() {
@@ -736,7 +747,7 @@ mod tests {
     }
 
     #[test]
-    fn the_reference_recipe_is_the_default_but_for_the_students_departures() {
+    fn the_reference_recipe_is_the_default_but_for_its_departures() {
         let cfg = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/reference_recipe.toml"))).unwrap();
         let b = &cfg.bc;
         // the reference's stage 2 (docs/recipe.md): 10 environments, a FIFO of 1000 steps, 5 epochs of
@@ -746,10 +757,14 @@ mod tests {
         let d = Config::default().bc;
         assert!(d.keypoints && !d.stereo_pose && !d.pose_scaled && d.ema_decay == 0.995, "the default's pose head is the reference's");
         assert_eq!((b.max_iterations, b.save_interval), (300, 50));
+        // the reference's stage 1: the box fixed in training, no knocks
+        assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0);
         let d = Config::default();
+        assert!(d.task.box_free && d.task.knock_m == 0.01 && d.task.knock_deg == 10.0);
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
-        assert_eq!(back, d, "only [bc] departs");
+        (back.task.box_free, back.task.knock_m) = (d.task.box_free, d.task.knock_m);
+        assert_eq!(back, d, "only [bc] and the box in training depart");
         // configs/student_stereo.toml: the default but for its pose head and pose loss
         let stereo = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_stereo.toml"))).unwrap();
         assert_eq!(stereo.bc, BcConfig { stereo_pose: true, pose_scaled: true, ..d.bc.clone() });

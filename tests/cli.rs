@@ -258,6 +258,11 @@ fn train_resume_continues_from_the_saved_iteration_and_learning_rate() {
     let _ = std::fs::remove_dir_all(&logs);
     let o = train(&cfg, &logs, &["--max-iterations", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // the first iteration compiles the shaders, so it gives no ETA (on a first run it would be hours)
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("iteration 1 compiles the shaders"), "{out}");
+    let lines: Vec<&str> = out.lines().filter(|l| l.contains(" | ")).collect();
+    assert!(lines.len() == 2 && lines[0].ends_with(" ETA after the next iteration") && lines[1].ends_with(" ETA 00:00:00"), "{out}");
     let dir = logs.join("grasp_rl");
     assert!(dir.join("model_2.ckpt").exists() && dir.join("config.toml").exists());
     assert!(std::fs::read_dir(&dir).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().starts_with("events.out.tfevents.")));

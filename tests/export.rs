@@ -1,6 +1,6 @@
-//! `grasp-gpu export`: the ONNX models give our outputs in ONNX Runtime (from PyPI; .ci/run installs
-//! it), their metadata round-trips, docs/deploy.md's example runs against an exported student, and
-//! bad input writes nothing.
+//! `grasp-gpu export`: the ONNX models give our outputs in tract (a pure-Rust runtime) and in ONNX
+//! Runtime (from PyPI; .ci/run installs it), their metadata round-trips, docs/deploy.md's example
+//! runs against an exported student, and bad input writes nothing.
 
 mod common;
 
@@ -14,6 +14,7 @@ use grasp_gpu::rl::networks::Student;
 use grasp_gpu::rl::runners::distill;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::OnceLock;
 
 /// An empty folder of its own for `name`.
 fn tmp(name: &str) -> PathBuf {
@@ -35,9 +36,14 @@ fn have_onnxruntime() -> bool {
     ok
 }
 
-/// Runs `model` in ONNX Runtime on the named inputs (f32 values and shapes); returns each output's
-/// values, and the model's metadata.
-fn onnxruntime(model: &Path, inputs: &[(&str, &[f32], Vec<usize>)]) -> (Vec<(String, Vec<f32>)>, serde_json::Value) {
+/// What a runtime gives for a model: each output's name and values, in the model's order, and the
+/// model's metadata as a JSON object.
+type Run = (Vec<(String, Vec<f32>)>, serde_json::Value);
+
+/// Runs `cmd MODEL SPEC OUT`: a runtime on the named inputs (f32 values and shapes, written beside
+/// the model; SPEC lists them as JSON), which writes OUT as
+/// {"outputs": {name: values}, "order": [names], "metadata": {key: value}}.
+fn run(mut cmd: Command, what: &str, model: &Path, inputs: &[(&str, &[f32], Vec<usize>)]) -> Run {
     let dir = model.parent().unwrap();
     let mut spec = vec![];
     for (name, v, shape) in inputs {
@@ -45,21 +51,9 @@ fn onnxruntime(model: &Path, inputs: &[(&str, &[f32], Vec<usize>)]) -> (Vec<(Str
         std::fs::write(&f, bytes(v)).unwrap();
         spec.push(serde_json::json!({"name": name, "file": f, "shape": shape}));
     }
-    let script = r#"
-import json, sys
-import numpy as np, onnxruntime as ort
-model, spec, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
-s = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
-feed = {i["name"]: np.fromfile(i["file"], dtype="<f4").reshape(i["shape"]) for i in spec}
-names = [o.name for o in s.get_outputs()]
-res = s.run(names, feed)
-json.dump({"outputs": {n: r.astype("<f4").ravel().tolist() for n, r in zip(names, res)},
-           "order": names, "metadata": s.get_modelmeta().custom_metadata_map}, open(out, "w"))
-"#;
-    let out = dir.join("ort.json");
-    let o =
-        Command::new("python3").args(["-c", script]).arg(model).arg(serde_json::Value::Array(spec).to_string()).arg(&out).output().unwrap();
-    assert!(o.status.success(), "onnxruntime: {}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join(format!("{what}.json"));
+    let o = cmd.arg(model).arg(serde_json::Value::Array(spec).to_string()).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{what}: {}", String::from_utf8_lossy(&o.stderr));
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let outs = r["order"]
         .as_array()
@@ -74,11 +68,48 @@ json.dump({"outputs": {n: r.astype("<f4").ravel().tolist() for n, r in zip(names
     (outs, r["metadata"].clone())
 }
 
+/// The model in ONNX Runtime (Python).
+fn onnxruntime(model: &Path, inputs: &[(&str, &[f32], Vec<usize>)]) -> Run {
+    let script = r#"
+import json, sys
+import numpy as np, onnxruntime as ort
+model, spec, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+s = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
+feed = {i["name"]: np.fromfile(i["file"], dtype="<f4").reshape(i["shape"]) for i in spec}
+names = [o.name for o in s.get_outputs()]
+res = s.run(names, feed)
+json.dump({"outputs": {n: r.astype("<f4").ravel().tolist() for n, r in zip(names, res)},
+           "order": names, "metadata": s.get_modelmeta().custom_metadata_map}, open(out, "w"))
+"#;
+    let mut cmd = Command::new("python3");
+    cmd.args(["-c", script]);
+    run(cmd, "onnxruntime", model, inputs)
+}
+
+/// The model in tract, a pure-Rust runtime: tools/onnx_run, a crate of its own (its Cargo.toml says
+/// why), built once per test process into the tests' target folder.
+fn tract(model: &Path, inputs: &[(&str, &[f32], Vec<usize>)]) -> Run {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    let bin = BIN.get_or_init(|| {
+        let target = Path::new(env!("CARGO_TARGET_TMPDIR")).join("onnx_run");
+        let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/onnx_run/Cargo.toml");
+        let o = Command::new(std::env::var("CARGO").unwrap_or("cargo".into()))
+            .args(["build", "--release", "--locked", "--quiet", "--manifest-path"])
+            .arg(&manifest)
+            .env("CARGO_TARGET_DIR", &target)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "building tools/onnx_run: {}", String::from_utf8_lossy(&o.stderr));
+        target.join("release/onnx_run")
+    });
+    run(Command::new(bin), "tract", model, inputs)
+}
+
 /// |a - b| <= 1e-5 (1 + |b|) everywhere.
 fn agree(what: &str, a: &[f32], b: &[f32]) {
     assert_eq!(a.len(), b.len(), "{what}");
     let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs() / (1.0 + y.abs())).fold(0f32, f32::max);
-    assert!(worst <= 1e-5, "{what}: ONNX Runtime off by {worst}");
+    assert!(worst <= 1e-5, "{what}: off by {worst}");
 }
 
 fn export(args: &[&str]) -> std::process::Output {
@@ -96,10 +127,7 @@ fn teacher_folder(logs: &Path, cfg: &Config) -> PathBuf {
 }
 
 #[test]
-fn the_exported_teacher_gives_our_actions_in_onnx_runtime() {
-    if !have_onnxruntime() {
-        return;
-    }
+fn the_exported_teacher_gives_our_actions_in_tract_and_onnx_runtime() {
     let logs = tmp("teacher");
     let cfg = Config::default();
     let dir = teacher_folder(&logs, &cfg);
@@ -111,12 +139,28 @@ fn the_exported_teacher_gives_our_actions_in_onnx_runtime() {
     // a batch of 5 (the batch is dynamic), observations on the scale the task gives
     let obs = Tensor::<2>::random([5, 14], Distribution::Uniform(-0.6, 0.6), &dev);
     let ours = vals(actor.forward(obs.clone()));
-    let (outs, meta) = onnxruntime(&model, &[("observations", &vals(obs), vec![5, 14])]);
-    assert_eq!(outs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["action"]);
-    agree("the teacher's action", &outs[0].1, &ours);
-    // the metadata round-trips: the configuration it came from, the control period, the meaning of the numbers
+    let inputs = [("observations", &vals(obs)[..], vec![5, 14])];
+    for (runtime, (outs, meta)) in runs(&model, &inputs, have_onnxruntime()) {
+        assert_eq!(outs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["action"], "{runtime}");
+        agree(&format!("{runtime}: the teacher's action"), &outs[0].1, &ours);
+        teacher_metadata(&meta, &cfg);
+    }
+}
+
+/// The model in tract, and in ONNX Runtime where `ort`.
+fn runs(model: &Path, inputs: &[(&str, &[f32], Vec<usize>)], ort: bool) -> Vec<(&'static str, Run)> {
+    let mut r = vec![("tract", tract(model, inputs))];
+    if ort {
+        r.push(("ONNX Runtime", onnxruntime(model, inputs)));
+    }
+    r
+}
+
+/// The teacher's metadata round-trips: the configuration it came from, the control period, the
+/// meaning of the numbers.
+fn teacher_metadata(meta: &serde_json::Value, cfg: &Config) {
     assert_eq!(meta["grasp_gpu.stage"], "rl");
-    assert_eq!(Config::from_toml(meta["grasp_gpu.config"].as_str().unwrap()).unwrap(), cfg);
+    assert_eq!(&Config::from_toml(meta["grasp_gpu.config"].as_str().unwrap()).unwrap(), cfg);
     assert_eq!(meta["grasp_gpu.control_period_s"].as_str().unwrap().parse::<f32>().unwrap(), cfg.sim.dt);
     assert!(meta["grasp_gpu.checkpoint"].as_str().unwrap().ends_with("model_1.ckpt"));
     assert!(meta["grasp_gpu.observations"].as_str().unwrap().contains("(batch, 14)"));
@@ -143,10 +187,8 @@ fn student_folder(logs: &Path, bc: &BcConfig) -> (PathBuf, Config) {
 }
 
 #[test]
-fn the_exported_student_gives_our_action_and_box_estimate_in_onnx_runtime() {
-    if !have_onnxruntime() {
-        return;
-    }
+fn the_exported_student_gives_our_action_and_box_estimate_in_tract_and_onnx_runtime() {
+    let ort = have_onnxruntime();
     let small =
         BcConfig { conv_channels: vec![4, 8, 8], fusion: 32, action_hidden: vec![16], pose_hidden: vec![16], ..BcConfig::default() };
     // the default (keypoints, a pose head a view), the stereo pose head, the reference (no keypoints)
@@ -167,16 +209,24 @@ fn the_exported_student_gives_our_action_and_box_estimate_in_onnx_runtime() {
         let images = Tensor::<4>::random([8, 6, 64, 64], Distribution::Uniform(0.0, 1.0), &dev);
         let hand = Tensor::<2>::random([8, 7], Distribution::Uniform(-0.5, 0.5), &dev);
         let ours = student.forward(images.clone(), hand.clone());
-        let (outs, meta) = onnxruntime(&out, &[("images", &vals(images), vec![8, 6, 64, 64]), ("hand", &vals(hand), vec![8, 7])]);
-        assert_eq!(outs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["action", "box_pose"], "{name}");
-        agree(&format!("{name}: the action"), &outs[0].1, &vals(ours.action.clone()));
-        agree(&format!("{name}: the box estimate"), &outs[1].1, &vals(ours.box_estimate()));
-        assert_eq!(meta["grasp_gpu.stage"], "bc");
-        assert_eq!(Config::from_toml(meta["grasp_gpu.config"].as_str().unwrap()).unwrap(), cfg, "{name}");
-        let cams: Vec<CameraConfig> = serde_json::from_str(meta["grasp_gpu.cameras"].as_str().unwrap()).unwrap();
-        assert_eq!(cams, cfg.render.cameras, "{name}: the cameras' poses and field of view");
-        assert!(meta["grasp_gpu.images"].as_str().unwrap().contains("in [0, 1]"));
+        let want = [vals(ours.action.clone()), vals(ours.box_estimate())];
+        let inputs = [("images", &vals(images)[..], vec![8, 6, 64, 64]), ("hand", &vals(hand)[..], vec![8, 7])];
+        for (runtime, (outs, meta)) in runs(&out, &inputs, ort) {
+            assert_eq!(outs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["action", "box_pose"], "{runtime}, {name}");
+            for (k, what) in ["the action", "the box estimate"].iter().enumerate() {
+                agree(&format!("{runtime}, {name}: {what}"), &outs[k].1, &want[k]);
+            }
+            student_metadata(&meta, &cfg, name);
+        }
     }
+}
+
+fn student_metadata(meta: &serde_json::Value, cfg: &Config, name: &str) {
+    assert_eq!(meta["grasp_gpu.stage"], "bc");
+    assert_eq!(&Config::from_toml(meta["grasp_gpu.config"].as_str().unwrap()).unwrap(), cfg, "{name}");
+    let cams: Vec<CameraConfig> = serde_json::from_str(meta["grasp_gpu.cameras"].as_str().unwrap()).unwrap();
+    assert_eq!(cams, cfg.render.cameras, "{name}: the cameras' poses and field of view");
+    assert!(meta["grasp_gpu.images"].as_str().unwrap().contains("in [0, 1]"));
 }
 
 #[test]

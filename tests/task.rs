@@ -11,10 +11,25 @@ use grasp_gpu::rl::env::VecEnv;
 use grasp_gpu::task::grasp::GraspEnv;
 use grasp_gpu::twin;
 
+/// The default task: the box free, an episode ended by a knock of 1 cm or 10 degrees.
 fn env(n: usize, seed: u32) -> GraspEnv {
     let mut cfg = Config::default();
     cfg.task.seed = seed;
     GraspEnv::new(&cfg, n).unwrap()
+}
+
+/// The reference's training: the box fixed where reset put it, no knocks.
+fn fixed_env(n: usize, seed: u32) -> GraspEnv {
+    let mut cfg = Config::default();
+    (cfg.task.seed, cfg.task.box_free) = (seed, false);
+    GraspEnv::new(&cfg, n).unwrap()
+}
+
+/// Where the reset that `resets` counts placed environment `env`'s box (x, y): the shader's draws.
+fn reset_xy(e: &GraspEnv, env: usize, resets: u32) -> [f32; 2] {
+    let c = (resets.max(1) - 1) * grasp_gpu::layout::task::DRAWS_PER_RESET;
+    let o = &e.opt;
+    std::array::from_fn(|k| o.box_lo[k] + (o.box_hi[k] - o.box_lo[k]) * twin::rng::rand01(o.seed, env as u32, c + k as u32))
 }
 
 fn read(e: &GraspEnv, h: &cubecl::server::Handle) -> Vec<f32> {
@@ -23,22 +38,40 @@ fn read(e: &GraspEnv, h: &cubecl::server::Handle) -> Vec<f32> {
 
 #[test]
 fn task_stage_matches_cpu_twin_on_random_states() {
-    let n = 1024;
-    let e = env(n, 3);
+    twin_matches(&fixed_env(1024, 3));
+}
+
+/// The same with the box free and knocks ending episodes (the default): a third of the boxes lie
+/// near where their reset put them (up to 2 cm off, tipped up to 20 degrees), so that some are
+/// knocked and some not.
+#[test]
+fn task_stage_matches_cpu_twin_with_knocks() {
+    twin_matches(&env(1024, 3));
+}
+
+fn twin_matches(e: &GraspEnv) {
+    let n = e.state.n_env;
     e.reset_all(false);
     let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
     let mut rng = Rng(9);
     // random arm states, box poses, and counters: some episodes time out this step, a few states are NaN
     let mut qpos = random_qpos(m, n, 4);
     let mut qvel: Vec<f32> = (0..n * m.nv).map(|_| rng.uniform(-1.0, 1.0)).collect();
-    let mut box_pose: Vec<f32> = (0..n)
-        .flat_map(|_| {
-            let q = common::random_quat(&mut rng);
-            [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), 0.025, q[0], q[1], q[2], q[3]]
-        })
-        .collect();
     let mut episode: Vec<Episode> = (0..n)
         .map(|i| Episode { len: if i % 7 == 0 { 300 } else { i as u32 % 300 }, resets: i as u32 % 5, sum: rng.uniform(0.0, 2.0), pad0: 0 })
+        .collect();
+    let mut box_pose: Vec<f32> = (0..n)
+        .flat_map(|i| {
+            if i % 3 == 0 {
+                let [x, y] = reset_xy(e, i, episode[i].resets);
+                let (r, dir, tilt) = (rng.uniform(0.0, 0.02), rng.uniform(-3.2, 3.2), rng.uniform(0.0, 20f32.to_radians()));
+                let q = twin::math::quat_mul(twin::math::quat_axis_angle([1.0, 0.0, 0.0], tilt), [0.0, 1.0, 0.0, 0.0]);
+                [x + r * dir.cos(), y + r * dir.sin(), 0.025, q[0], q[1], q[2], q[3]]
+            } else {
+                let q = common::random_quat(&mut rng);
+                [rng.uniform(0.2, 0.6), rng.uniform(-0.25, 0.25), 0.025, q[0], q[1], q[2], q[3]]
+            }
+        })
         .collect();
     qvel[10 * m.nv + 3] = f32::NAN;
     qpos[20 * m.nq] = f32::INFINITY;
@@ -50,9 +83,9 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     // a moving box (as when it is free): reset stops it
     let mut box_vel: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
     gpu.write(&s.box_vel, &box_vel);
-    let mut ctrl: Vec<f32> = read(&e, &s.ctrl);
+    let mut ctrl: Vec<f32> = read(e, &s.ctrl);
     for h in [&e.obs, &e.reward, &e.done, &e.time_out, &e.final_sum, &e.final_len] {
-        let len = read(&e, h).len();
+        let len = read(e, h).len();
         gpu.write(h, &vec![f32::NAN; len]);
     }
     e.task(MODE_STEP);
@@ -86,27 +119,32 @@ fn task_stage_matches_cpu_twin_on_random_states() {
     assert_eq!(e.nonfinite_count().unwrap(), 3);
     assert_eq!(nonfinite, 3);
     // exact: flags, counters, reset states (copies and the same integer hash)
-    assert_eq!(read(&e, &e.done), done);
-    assert_eq!(read(&e, &e.time_out), tout);
-    assert_eq!(read(&e, &e.final_len), flen);
+    assert_eq!(read(e, &e.done), done);
+    assert_eq!(read(e, &e.time_out), tout);
+    assert_eq!(read(e, &e.final_len), flen);
     assert_eq!(
         gpu.read::<Episode>(&e.episode).unwrap().iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>(),
         episode.iter().map(|p| (p.len, p.resets)).collect::<Vec<_>>()
     );
     assert!(done.iter().filter(|&&d| d == 1.0).count() > n / 10, "some episodes must end");
+    if e.opt.knock_m > 0.0 {
+        let near: Vec<f32> = (0..n).step_by(3).filter(|i| i % 7 != 0).map(|i| done[i]).collect();
+        let knocked = near.iter().filter(|&&d| d == 1.0).count();
+        assert!(knocked > near.len() / 5 && knocked < near.len() * 4 / 5, "{knocked} of {} near boxes knocked", near.len());
+    }
     // f32 formulas with transcendental functions: a few ulps apart
     let close = |name: &str, a: &[f32], b: &[f32], tol: f32| {
         let d = max_abs_diff(a, b);
         assert!(d <= tol, "{name}: {d:e}");
     };
-    close("reward", &read(&e, &e.reward), &reward, 1e-7);
-    close("final_sum", &read(&e, &e.final_sum), &fsum, 1e-5);
-    close("obs", &read(&e, &e.obs), &obs, 1e-5);
-    close("qpos", &read(&e, &s.qpos), &qpos, 0.0);
-    close("qvel", &read(&e, &s.qvel), &qvel, 0.0);
-    close("ctrl", &read(&e, &s.ctrl), &ctrl, 0.0);
-    close("box_pose", &read(&e, &s.box_pose), &box_pose, 1e-6);
-    close("box_vel", &read(&e, &s.box_vel), &box_vel, 0.0);
+    close("reward", &read(e, &e.reward), &reward, 1e-7);
+    close("final_sum", &read(e, &e.final_sum), &fsum, 1e-5);
+    close("obs", &read(e, &e.obs), &obs, 1e-5);
+    close("qpos", &read(e, &s.qpos), &qpos, 0.0);
+    close("qvel", &read(e, &s.qvel), &qvel, 0.0);
+    close("ctrl", &read(e, &s.ctrl), &ctrl, 0.0);
+    close("box_pose", &read(e, &s.box_pose), &box_pose, 1e-6);
+    close("box_vel", &read(e, &s.box_vel), &box_vel, 0.0);
     assert!(
         (0..n).all(|i| (done[i] == 1.0) == box_vel[i * 6..i * 6 + 6].iter().all(|&v| v == 0.0)),
         "reset zeroes exactly the ended episodes' box velocities"
@@ -119,7 +157,8 @@ fn task_stage_matches_cpu_twin_on_random_states() {
 #[test]
 fn reward_is_dt_when_the_frames_coincide_and_obs_starts_with_finger_minus_box() {
     let n = 8;
-    let e = env(n, 1);
+    // the box fixed: it is placed far from where its reset put it, which would be a knock
+    let e = fixed_env(n, 1);
     e.reset_all(false);
     let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
     let qpos = random_qpos(m, n, 8);
@@ -179,6 +218,32 @@ fn ten_thousand_resets_fill_the_reset_ranges() {
         assert!(min >= lo && max <= hi, "{name} outside [{lo}, {hi}]: {min}..{max}");
         assert!(min - lo < 0.01 * w && hi - max < 0.01 * w, "{name} does not fill its range: {min}..{max}");
         assert!((mean - 0.5 * (lo + hi)).abs() < 0.02 * w, "{name} mean {mean}");
+    }
+}
+
+/// A box moved 2 cm in the table's plane, or tipped by 20 degrees, ends its episode as done without
+/// a time-out; one moved 5 mm, or raised 2 cm, does not; a fixed box (the reference's) never does.
+#[test]
+fn a_knocked_box_ends_the_episode_without_a_time_out() {
+    let n = 6;
+    for (free, want) in [(true, [0.0, 1.0, 1.0, 0.0, 0.0, 1.0]), (false, [0.0; 6])] {
+        let e = if free { env(n, 4) } else { fixed_env(n, 4) };
+        e.reset_all(false);
+        let (gpu, s) = (e.sim.gpu, &e.state);
+        let mut pose = read(&e, &s.box_pose);
+        let tip = twin::math::quat_mul(twin::math::quat_axis_angle([0.0, 1.0, 0.0], 20f32.to_radians()), [0.0, 1.0, 0.0, 0.0]);
+        pose[7] += 0.02; // env 1: 2 cm along x
+        pose[2 * 7 + 3..2 * 7 + 7].copy_from_slice(&tip); // env 2: tipped
+        pose[3 * 7 + 1] -= 0.005; // env 3: 5 mm along y
+        pose[4 * 7 + 2] += 0.02; // env 4: raised
+        pose[5 * 7] -= 0.008; // env 5: 1.13 cm in the plane
+        pose[5 * 7 + 1] += 0.008;
+        gpu.write(&s.box_pose, &pose);
+        e.task(MODE_STEP);
+        assert_eq!(read(&e, &e.done), want, "box free: {free}");
+        assert_eq!(read(&e, &e.time_out), [0.0; 6]);
+        let resets: Vec<u32> = gpu.read::<Episode>(&e.episode).unwrap().iter().map(|p| p.resets).collect();
+        assert_eq!(resets, want.map(|d| 1 + d as u32), "a knocked environment is reset");
     }
 }
 
@@ -256,7 +321,7 @@ fn same_seed_same_actions_same_observations_and_another_seed_differs() {
 #[test]
 fn with_box_gives_the_tasks_observations_of_a_box_moved_elsewhere() {
     let n = 8;
-    let e = env(n, 3);
+    let e = fixed_env(n, 3);
     e.reset_all(false);
     let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
     gpu.write(&s.qpos, &random_qpos(m, n, 9));

@@ -19,9 +19,9 @@ struct TaskOpt {
     reward_scale: f32,
     keypoint: f32,       // keypoint distance from a frame's origin (m)
     tip_offset: f32,     // gripper frame: finger midpoint lowered by this (m, world z)
+    knock_m: f32,        // > 0: the episode ends where the box moved this far (m) in the table's plane
+    knock_cos: f32,      // ... or its axes turned out of the vertical by more than acos(knock_cos)
     pad0: u32,
-    pad1: u32,
-    pad2: u32,
 }
 
 struct Episode {

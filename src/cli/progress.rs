@@ -2,7 +2,7 @@
 //! own ETA) kept under the per-iteration lines; off a terminal (a log file, CI), one plain line per
 //! iteration with its progress. Other long work (evaluation, soak, benchmarks): a bar of steps.
 
-use crate::rl::runners::{Report, hms, plain_line};
+use crate::rl::runners::{Report, eta, plain_line};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// A bar of `len` steps named `prefix` on stderr, hidden where stderr is no terminal.
@@ -33,14 +33,14 @@ impl Progress {
 }
 
 impl Report for Progress {
-    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) {
+    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: Option<f64>) {
         if self.0.is_hidden() {
             println!("{}", plain_line(iteration, until, summary, elapsed_s, eta_s));
             return;
         }
         self.0.suspend(|| println!("{iteration}/{until} | {summary}"));
         // The loop's ETA, not the bar's mean rate: stage 2's update grows with its buffer.
-        self.0.set_message(hms(eta_s).to_string());
+        self.0.set_message(eta(eta_s));
         self.0.set_position(iteration as u64);
     }
 

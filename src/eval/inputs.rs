@@ -92,10 +92,11 @@ pub fn trained(base: &Config, stage: Stage, args: &Select) -> Result<(Config, Pa
     Ok((cfg, ckpt, dir))
 }
 
-/// What evaluation changes in a configuration: the box free, `--seed`; and the environments
-/// (`-B`, default eval.num_envs).
+/// What evaluation changes in a configuration: the box free, no episode ended by a knock (the
+/// failure rule judges it), `--seed`; and the environments (`-B`, default eval.num_envs).
 pub fn settle(mut cfg: Config, args: &Select) -> Result<(Config, usize)> {
     cfg.task.box_free = true;
+    cfg.task.knock_m = 0.0;
     if let Some(s) = args.seed {
         cfg.task.seed = s;
     }

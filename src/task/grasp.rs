@@ -66,9 +66,9 @@ impl GraspEnv {
             reward_scale: t.reward_scale,
             keypoint: t.keypoint_offset,
             tip_offset: t.tip_offset,
+            knock_m: if t.box_free { t.knock_m } else { 0.0 },
+            knock_cos: t.knock_deg.to_radians().cos(),
             pad0: 0,
-            pad1: 0,
-            pad2: 0,
         };
         let gpu = sim.gpu;
         let zeros = |len: usize| gpu.upload(&vec![0f32; len]);
@@ -200,6 +200,7 @@ impl VecEnv for GraspEnv {
         }
         let handle = self.sim.gpu.handle(actions);
         self.step_with(&handle);
+        let rew = self.flat(&self.final_sum) / self.episode_length_s;
         Ok(Step {
             obs: self.observations(),
             reward: self.flat(&self.reward),
@@ -207,7 +208,12 @@ impl VecEnv for GraspEnv {
             time_out: self.flat(&self.time_out),
             episode_length: self.flat(&self.final_len),
             episode_return: self.flat(&self.final_sum),
-            episode_sums: vec![("rew_keypoints", self.flat(&self.final_sum) / self.episode_length_s)],
+            episode_sums: if self.opt.knock_m > 0.0 {
+                // the share of episodes that ended early: a knocked box (or a non-finite state)
+                vec![("rew_keypoints", rew), ("knocked", self.flat(&self.done) - self.flat(&self.time_out))]
+            } else {
+                vec![("rew_keypoints", rew)]
+            },
         })
     }
 }

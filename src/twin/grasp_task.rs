@@ -45,6 +45,19 @@ pub fn keypoint_distance(opt: &TaskOpt, t: &Tree, bp: V3, bq: [f32; 4]) -> f32 {
         .fold(0.0, |s, v| s + v)
 }
 
+/// Whether the box at (bp, bq) was knocked since the last of `resets` resets (as the shader's `knocked`).
+fn knocked(opt: &TaskOpt, env: u32, resets: u32, bp: V3, bq: [f32; 4]) -> bool {
+    if opt.knock_m <= 0.0 {
+        return false;
+    }
+    let c = (resets.max(1) - 1) * DRAWS_PER_RESET;
+    let u = [rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1)];
+    let start: [f32; 2] = std::array::from_fn(|k| opt.box_lo[k] + (opt.box_hi[k] - opt.box_lo[k]) * u[k]);
+    let up = quat_rotate(bq, [0.0, 0.0, 1.0]);
+    let (dx, dy) = (bp[0] - start[0], bp[1] - start[1]);
+    (dx * dx + dy * dy).sqrt() > opt.knock_m || up[2].abs() < opt.knock_cos
+}
+
 pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Buffers) {
     let nv = nq;
     let mut t = Tree::new(bodies, nq);
@@ -64,8 +77,9 @@ pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Bu
             } else {
                 *b.nonfinite += 1;
             }
-            tout = ok && ep.len > opt.max_len;
-            reset = tout || !ok;
+            let knock = ok && knocked(opt, env as u32, ep.resets, bp, bq);
+            tout = ok && !knock && ep.len > opt.max_len;
+            reset = tout || !ok || knock;
             ep.sum += r;
         }
         let ended = reset && opt.mode == MODE_STEP;

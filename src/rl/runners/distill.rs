@@ -338,7 +338,7 @@ impl<E: VisionEnv> Distiller<E> {
                 100.0 * student_steps / steps as f32,
                 filled,
             );
-            log.iteration(self.iteration, until, &summary, self.total_time, eta);
+            log.iteration(self.iteration, until, &summary, self.total_time, Some(eta));
             if save_or_stop(self.iteration, until, cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }

@@ -23,8 +23,9 @@ pub fn keep<const D: usize>(t: Tensor<D>, device: &Device) -> Tensor<D> {
 
 /// Where a training loop reports: one summary per iteration with its progress, and notes.
 pub trait Report {
-    /// `summary`: the iteration's figures; `elapsed_s`, `eta_s`: training time so far and to `until`.
-    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64);
+    /// `summary`: the iteration's figures; `elapsed_s`, `eta_s`: training time so far and to `until`
+    /// (None: not known yet).
+    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: Option<f64>);
     /// Anything else ("saved ...").
     fn note(&mut self, line: &str);
 }
@@ -35,13 +36,18 @@ pub fn hms(seconds: f64) -> indicatif::FormattedDuration {
 }
 
 /// The iteration's line as plain text, progress included: "12/300 | <summary> | elapsed 00:01:03 ETA 00:25:12".
-pub fn plain_line(iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) -> String {
-    format!("{iteration}/{until} | {summary} | elapsed {} ETA {}", hms(elapsed_s), hms(eta_s))
+pub fn plain_line(iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: Option<f64>) -> String {
+    format!("{iteration}/{until} | {summary} | elapsed {} ETA {}", hms(elapsed_s), eta(eta_s))
+}
+
+/// An ETA as h:m:s, or when it is not known yet.
+pub fn eta(eta_s: Option<f64>) -> String {
+    eta_s.map_or("after the next iteration".into(), |s| hms(s).to_string())
 }
 
 /// A closure gets every line as plain text.
 impl<F: FnMut(&str)> Report for F {
-    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: f64) {
+    fn iteration(&mut self, iteration: usize, until: usize, summary: &str, elapsed_s: f64, eta_s: Option<f64>) {
         self(&plain_line(iteration, until, summary, elapsed_s, eta_s));
     }
     fn note(&mut self, line: &str) {

@@ -85,6 +85,10 @@ impl<E: VecEnv> Runner<E> {
         let obs = self.env.reset(true)?;
         let mut obs = keep(obs.policy()?, &nn);
         let start = self.iteration;
+        // The first iteration compiles the shaders (minutes where this machine has not compiled them
+        // before): the ETA leaves it out.
+        log.note(&format!("iteration {} compiles the shaders first: minutes on a machine's first run, seconds later", start + 1));
+        let mut first_s = 0.0;
         while self.iteration < until {
             let t0 = Instant::now();
             let policy = self.ppo.model.valid();
@@ -123,7 +127,15 @@ impl<E: VecEnv> Runner<E> {
             self.total_steps += steps;
             self.total_time += collection + learning;
             let summary = self.log_iteration(&stats, ep, steps, collection, learning)?;
-            let eta = self.total_time / (self.iteration - start) as f64 * (until - self.iteration) as f64;
+            let done = self.iteration - start;
+            if done == 1 {
+                first_s = self.total_time;
+            }
+            let eta = match done {
+                _ if self.iteration == until => Some(0.0),
+                1 => None,
+                _ => Some((self.total_time - first_s) / (done - 1) as f64 * (until - self.iteration) as f64),
+            };
             log.iteration(self.iteration, until, &summary, self.total_time, eta);
             if save_or_stop(self.iteration, until, self.ppo.cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
