@@ -326,10 +326,10 @@ fn ctrl_c_during_training_saves_a_checkpoint() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // wait for the first iteration's summary, then interrupt
+    // wait for the first iteration's summary (after the note on shader compilation), then interrupt
     use std::io::BufRead;
     let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
+    let first = lines.by_ref().map(|l| l.unwrap()).find(|l| l.contains(" | ")).unwrap();
     assert!(first.contains("/100000"), "{first}");
     let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(status.success());
