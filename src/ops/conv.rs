@@ -12,6 +12,7 @@
 //! | bias   | (co)                      |                                         |
 //! | out    | (n, co, ho, wo)           | ho = (h - 1) / stride + 1, likewise wo  |
 //! | col    | (9 c, ho wo) per image    | im2col: row c 9 + ky 3 + kx             |
+//! | phased | (c, h, s l) per image     | stride s > 1: row column s i + r at r l + i, l = ceil(w / s) |
 
 use burn::backend::TensorMetadata;
 use burn::backend::autodiff::NodeId;
@@ -82,60 +83,102 @@ impl Dims {
         (oy * self.s + ky).checked_sub(1).filter(|&i| i < self.h)
     }
 
-    /// The output columns whose input column (ox s + kx - 1) lies inside the image.
-    fn valid_ox(&self, kx: usize) -> std::ops::Range<usize> {
-        let first = if kx == 0 { 1 } else { 0 };
-        let end = (self.w + 1 - kx).div_ceil(self.s).min(self.wo);
-        first..end.max(first)
+    /// Columns of one phase of an input row: a row's columns s i + r (phase r) go to r l + i.
+    fn l(&self) -> usize {
+        self.w.div_ceil(self.s)
     }
 
-    /// Every segment of an image's im2col: for channel c, kernel tap (ky, kx) and output row oy,
-    /// `f(segment, line, ox, from)` gets the segment's start in the columns (wo values), the input
-    /// row it reads (its start in the image; None: the row is padding), the output columns that
-    /// read inside that row, and the input column the first of them reads (then every s-th).
-    fn segments(&self, mut f: impl FnMut(usize, Option<usize>, std::ops::Range<usize>, usize)) {
+    /// Kernel column kx reads input column s ox + kx - 1 = s (ox + q) + r: its phase r and shift q,
+    /// and the output columns whose input lies inside the row.
+    fn tap(&self, kx: usize) -> (usize, isize, std::ops::Range<usize>) {
+        let (off, s) = (kx as isize - 1, self.s as isize);
+        let q = off.div_euclid(s);
+        let r = (off - q * s) as usize;
+        let len = self.w.saturating_sub(r).div_ceil(self.s) as isize; // columns in phase r
+        let start = (-q).max(0) as usize;
+        (r, q, start..((len - q).max(0) as usize).clamp(start, self.wo))
+    }
+
+    /// Every input row an image's im2col reads: for channel c, kernel row ky and output row oy,
+    /// `f(at, line)` gets the start of its three segments in the columns (kx = 0, 1, 2, each wo
+    /// values, ho wo apart) and the row's start in the phased image (rows of s l; None: padding).
+    fn rows(&self, mut f: impl FnMut(usize, Option<usize>)) {
+        let row = self.s * self.l();
         for c in 0..self.c {
             for ky in 0..3 {
-                for kx in 0..3 {
-                    let (ox, row) = (self.valid_ox(kx), (c * 9 + ky * 3 + kx) * self.ho * self.wo);
-                    let from = ox.start * self.s + kx - 1;
-                    for oy in 0..self.ho {
-                        let line = self.iy(oy, ky).map(|iy| (c * self.h + iy) * self.w);
-                        f(row + oy * self.wo, line, ox.clone(), from);
-                    }
+                for oy in 0..self.ho {
+                    f((c * 9 + ky * 3) * self.ho * self.wo + oy * self.wo, self.iy(oy, ky).map(|iy| (c * self.h + iy) * row));
                 }
             }
         }
     }
 
-    /// One image's columns (9 c, ho wo) from its (c, h, w) values.
-    fn im2col(&self, x: &[f32], col: &mut [f32]) {
-        self.segments(|at, line, ox, from| {
-            let out = &mut col[at..][..self.wo];
-            let Some(line) = line else {
-                out.fill(0.0);
-                return;
-            };
-            out[..ox.start].fill(0.0);
-            out[ox.end..].fill(0.0);
-            let line = &x[line..][..self.w];
-            if self.s == 1 {
-                out[ox.clone()].copy_from_slice(&line[from..from + ox.len()]);
-            } else {
-                out[ox].iter_mut().zip(line[from..].iter().step_by(self.s)).for_each(|(o, v)| *o = *v);
+    /// One image's columns (9 c, ho wo) from its (c, h, w) values. With stride 2 each row is first
+    /// split into its even and odd columns (`phased`), once per image, so that every tap copies a
+    /// contiguous run instead of gathering every other value (which does not vectorise) three times.
+    fn im2col(&self, x: &[f32], col: &mut [f32], scratch: &mut Vec<f32>) {
+        let x = self.phased(x, scratch);
+        let (p, l, wo) = (self.ho * self.wo, self.l(), self.wo);
+        let taps = [0, 1, 2].map(|kx| self.tap(kx));
+        self.rows(|at, line| {
+            for (kx, (r, q, ox)) in taps.iter().cloned().enumerate() {
+                let out = &mut col[at + kx * p..][..wo];
+                match line {
+                    None => out.fill(0.0),
+                    Some(line) => {
+                        out[..ox.start].fill(0.0);
+                        out[ox.end..].fill(0.0);
+                        let from = (line + r * l) as isize + ox.start as isize + q;
+                        out[ox.clone()].copy_from_slice(&x[from as usize..][..ox.len()]);
+                    }
+                }
             }
         });
     }
 
-    /// Adds one image's column gradients (9 c, ho wo) into its input gradient (c, h, w).
-    fn col2im(&self, col: &[f32], dx: &mut [f32]) {
-        self.segments(|at, line, ox, from| {
+    /// The image with each row's columns grouped by phase (rows of s l values); stride 1: itself.
+    fn phased<'a>(&self, x: &'a [f32], scratch: &'a mut Vec<f32>) -> &'a [f32] {
+        if self.s == 1 {
+            return x;
+        }
+        let (s, l) = (self.s, self.l());
+        scratch.clear();
+        scratch.resize(self.c * self.h * s * l, 0.0);
+        for (row, out) in x.chunks(self.w).zip(scratch.chunks_mut(s * l)) {
+            for r in 0..s {
+                out[r * l..][..l].iter_mut().zip(row[r..].iter().step_by(s)).for_each(|(o, v)| *o = *v);
+            }
+        }
+        scratch
+    }
+
+    /// One image's input gradient (c, h, w), zero on entry, from its column gradients (9 c, ho wo):
+    /// summed per tap into the phased layout, then (stride 2) put back in column order.
+    fn col2im(&self, col: &[f32], dx: &mut [f32], scratch: &mut Vec<f32>) {
+        if self.s == 1 {
+            return self.add_cols(col, dx);
+        }
+        let (s, l) = (self.s, self.l());
+        scratch.clear();
+        scratch.resize(self.c * self.h * s * l, 0.0);
+        self.add_cols(col, scratch);
+        for (row, phased) in dx.chunks_mut(self.w).zip(scratch.chunks(s * l)) {
+            for r in 0..s {
+                row[r..].iter_mut().step_by(s).zip(&phased[r * l..][..l]).for_each(|(d, g)| *d = *g);
+            }
+        }
+    }
+
+    /// Adds every column gradient into the (phased) input gradient `dx` it came from.
+    fn add_cols(&self, col: &[f32], dx: &mut [f32]) {
+        let (p, l) = (self.ho * self.wo, self.l());
+        let taps = [0, 1, 2].map(|kx| self.tap(kx));
+        self.rows(|at, line| {
             let Some(line) = line else { return };
-            let (line, g) = (&mut dx[line..][..self.w], &col[at..][ox]);
-            if self.s == 1 {
-                line[from..from + g.len()].iter_mut().zip(g).for_each(|(d, g)| *d += g);
-            } else {
-                line[from..].iter_mut().step_by(self.s).zip(g).for_each(|(d, g)| *d += g);
+            for (kx, (r, q, ox)) in taps.iter().cloned().enumerate() {
+                let from = ((line + r * l) as isize + ox.start as isize + q) as usize;
+                let g = &col[at + kx * p..][ox.clone()];
+                dx[from..][..g.len()].iter_mut().zip(g).for_each(|(d, g)| *d += g);
             }
         });
     }
@@ -150,9 +193,9 @@ impl Conv3x3Backend for Flex {
         let (k, p) = d.col();
         let mut out = vec![0f32; n * co * p];
         out.par_chunks_mut(co * p).enumerate().for_each_init(
-            || vec![0f32; k * p],
-            |col, (i, out)| {
-                d.im2col(&x[i * d.c * d.h * d.w..][..d.c * d.h * d.w], col);
+            || (vec![0f32; k * p], Vec::new()),
+            |(col, scratch), (i, out)| {
+                d.im2col(&x[i * d.c * d.h * d.w..][..d.c * d.h * d.w], col, scratch);
                 matmul(co, p, k, out, (&w, k as isize, 1), (col, p as isize, 1), false);
                 for (row, &bias) in out.chunks_mut(p).zip(b.iter()) {
                     row.iter_mut().for_each(|v| *v += bias);
@@ -171,19 +214,19 @@ impl Conv3x3Backend for Flex {
         let (dw, db) = (0..n)
             .into_par_iter()
             .fold(
-                || (vec![0f32; co * k], vec![0f32; co], vec![0f32; k * p]),
-                |(mut dw, mut db, mut col), i| {
-                    d.im2col(&x[i * d.c * d.h * d.w..][..d.c * d.h * d.w], &mut col);
+                || (vec![0f32; co * k], vec![0f32; co], vec![0f32; k * p], Vec::new()),
+                |(mut dw, mut db, mut col, mut scratch), i| {
+                    d.im2col(&x[i * d.c * d.h * d.w..][..d.c * d.h * d.w], &mut col, &mut scratch);
                     let gi = &g[i * co * p..][..co * p];
                     // dW (co, k) += dOut (co, p) col^T (p, k)
                     matmul(co, k, p, &mut dw, (gi, p as isize, 1), (&col, 1, p as isize), true);
                     for (b, row) in db.iter_mut().zip(gi.chunks(p)) {
                         *b += row.iter().sum::<f32>();
                     }
-                    (dw, db, col)
+                    (dw, db, col, scratch)
                 },
             )
-            .map(|(dw, db, _)| (dw, db))
+            .map(|(dw, db, _, _)| (dw, db))
             .reduce(
                 || (vec![0f32; co * k], vec![0f32; co]),
                 |(mut a, mut b), (c, e)| {
@@ -202,11 +245,11 @@ impl Conv3x3Backend for Flex {
         let (k, p) = d.col();
         let mut dx = vec![0f32; n * d.c * h * w];
         dx.par_chunks_mut(d.c * h * w).enumerate().for_each_init(
-            || vec![0f32; k * p],
-            |col, (i, dx)| {
+            || (vec![0f32; k * p], Vec::new()),
+            |(col, scratch), (i, dx)| {
                 // dcol (k, p) = W^T (k, co) dOut (co, p)
                 matmul(k, p, co, col, (&wt, 1, k as isize), (&g[i * co * p..][..co * p], p as isize, 1), false);
-                d.col2im(col, dx);
+                d.col2im(col, dx, scratch);
             },
         );
         tensor(dx, &[n, d.c, h, w])
@@ -294,9 +337,9 @@ mod tests {
     fn matches_burns_conv2d_and_its_gradients() {
         let dev = Device::flex().autodiff();
         assert!(on_flex(&dev) && on_flex(&Device::flex()));
-        // The student's layers (3 -> 8 stride 1, 8 -> 16 stride 2), and odd sizes where stride 2
-        // leaves a last row and column.
-        for (c, co, h, w, stride) in [(3, 8, 12, 12, 1), (8, 16, 12, 12, 2), (2, 3, 7, 9, 2), (4, 5, 5, 6, 1)] {
+        // The student's layers (3 -> 8 stride 1, 8 -> 16 stride 2), odd sizes where stride 2
+        // leaves a last row and column, and stride 3 (three phases a row, one of them short).
+        for (c, co, h, w, stride) in [(3, 8, 12, 12, 1), (8, 16, 12, 12, 2), (2, 3, 7, 9, 2), (4, 5, 5, 6, 1), (2, 3, 8, 7, 3)] {
             let u = Distribution::Uniform(-1.0, 1.0);
             let x = Tensor::<4>::random([3, c, h, w], u, &dev).require_grad();
             let weight = Tensor::<4>::random([co, c, 3, 3], u, &dev).require_grad();

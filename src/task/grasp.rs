@@ -200,7 +200,11 @@ impl VecEnv for GraspEnv {
         }
         let handle = self.sim.gpu.handle(actions);
         self.step_with(&handle);
-        let rew = self.flat(&self.final_sum) / self.episode_length_s;
+        let mut episode_sums = vec![("rew_keypoints", self.flat(&self.final_sum) / self.episode_length_s)];
+        if self.opt.knock_m > 0.0 {
+            // the share of episodes that ended early: a knocked box (or a non-finite state)
+            episode_sums.push(("knocked", self.flat(&self.done) - self.flat(&self.time_out)));
+        }
         Ok(Step {
             obs: self.observations(),
             reward: self.flat(&self.reward),
@@ -208,12 +212,7 @@ impl VecEnv for GraspEnv {
             time_out: self.flat(&self.time_out),
             episode_length: self.flat(&self.final_len),
             episode_return: self.flat(&self.final_sum),
-            episode_sums: if self.opt.knock_m > 0.0 {
-                // the share of episodes that ended early: a knocked box (or a non-finite state)
-                vec![("rew_keypoints", rew), ("knocked", self.flat(&self.done) - self.flat(&self.time_out))]
-            } else {
-                vec![("rew_keypoints", rew)]
-            },
+            episode_sums,
         })
     }
 }
