@@ -185,16 +185,12 @@ impl BnReluBackend for Flex {
         let ((xs, x), (_, g), (_, b), (_, mu), (_, var), (_, dy)) =
             (values(&x), values(&gamma), values(&beta), values(&mean), values(&var), values(&grad));
         let (n, c, p) = (xs[0], xs[1], xs[2] * xs[3]);
-        let inv: Vec<f32> = (0..c).map(|ch| 1.0 / (var[ch] + eps).sqrt()).collect();
-        // Per element: the normalised input h, and the output's gradient d where ReLU passed it.
-        let gated = |ch: usize, x: f32, dy: f32| {
-            let h = (x - mu[ch]) * inv[ch];
-            (h, if h * g[ch] + b[ch] > 0.0 { dy } else { 0.0 })
-        };
+        let chans: Vec<Gate> =
+            (0..c).map(|ch| Gate { mean: mu[ch], inv: 1.0 / (var[ch] + eps).sqrt(), gamma: g[ch], beta: b[ch] }).collect();
         let sums = channel_sums(n, c, |ch, i, sums| {
-            let (xs, ds) = (&x[(i * c + ch) * p..][..p], &dy[(i * c + ch) * p..][..p]);
+            let (gate, xs, ds) = (chans[ch], &x[(i * c + ch) * p..][..p], &dy[(i * c + ch) * p..][..p]);
             lane_sums(p, sums, |j| {
-                let (h, d) = gated(ch, xs[j], ds[j]);
+                let (h, d) = gate.apply(xs[j], ds[j]);
                 [d, d * h]
             });
         });
@@ -202,16 +198,36 @@ impl BnReluBackend for Flex {
         let m = (n * p) as f32;
         let mut dx = vec![0f32; x.len()];
         dx.par_chunks_mut(c * p).zip(x.par_chunks(c * p).zip(dy.par_chunks(c * p))).for_each(|(dx, (x, dy))| {
-            for ch in 0..c {
-                let (k, s1, s2) = (g[ch] * inv[ch] / m, dbeta[ch], dgamma[ch]);
+            for (ch, &gate) in chans.iter().enumerate() {
+                let (k, s1, s2) = (gate.gamma * gate.inv / m, dbeta[ch], dgamma[ch]);
                 let (dx, x, dy) = (&mut dx[ch * p..][..p], &x[ch * p..][..p], &dy[ch * p..][..p]);
                 for ((dx, &x), &dy) in dx.iter_mut().zip(x).zip(dy) {
-                    let (h, d) = gated(ch, x, dy);
+                    let (h, d) = gate.apply(x, dy);
                     *dx = k * (m * d - s1 - h * s2);
                 }
             }
         });
         (tensor(dx, &xs), tensor(dgamma, &[c]), tensor(dbeta, &[c]))
+    }
+}
+
+/// One channel's numbers for the backward pass, copied out of their tensors before the loops over
+/// its pixels: indexed per pixel inside them, they kept those loops scalar (the backward took 6
+/// times the forward's time; `bench bc` with the ops timed).
+#[derive(Clone, Copy)]
+struct Gate {
+    mean: f32,
+    inv: f32,
+    gamma: f32,
+    beta: f32,
+}
+
+impl Gate {
+    /// The normalised input h, and the output's gradient where ReLU passed it (else 0).
+    #[inline(always)]
+    fn apply(self, x: f32, dy: f32) -> (f32, f32) {
+        let h = (x - self.mean) * self.inv;
+        (h, if h * self.gamma + self.beta > 0.0 { dy } else { 0.0 })
     }
 }
 
