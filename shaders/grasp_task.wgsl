@@ -82,16 +82,22 @@ fn keypoint_distance(f: Fingers, bp: vec3<f32>, bq: vec4<f32>) -> f32 {
     return d;
 }
 
+// Where reset number k (from 0) of environment env puts the box: x, y, z (lo = hi), yaw; from
+// the reset's own draws, so that the knock check finds it again without storing it.
+fn box_placement(env: u32, k: u32) -> vec4<f32> {
+    let c = k * DRAWS_PER_RESET;
+    let u = vec4<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u), 0.0, rand01(opt.seed, env, c + 2u));
+    return opt.box_lo + (opt.box_hi - opt.box_lo) * u;
+}
+
 // True where the box of environment env, at (bp, bq), has been knocked since its last reset
-// (`resets` so far): moved more than opt.knock_m in the table's plane from where the reset put it
-// (its draws again), or tipped. Box-free training only: elsewhere knock_m is 0.
+// (`resets` so far): moved more than opt.knock_m in the table's plane from where the reset put it,
+// or tipped. Box-free training only: elsewhere knock_m is 0.
 fn knocked(env: u32, resets: u32, bp: vec3<f32>, bq: vec4<f32>) -> bool {
     if opt.knock_m <= 0.0 {
         return false;
     }
-    let c = (max(resets, 1u) - 1u) * DRAWS_PER_RESET;
-    let u = vec2<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u));
-    let start = opt.box_lo.xy + (opt.box_hi.xy - opt.box_lo.xy) * u;
+    let start = box_placement(env, max(resets, 1u) - 1u).xy;
     // at reset the box's z axis is vertical (face down)
     let up = quat_rotate(bq, vec3<f32>(0.0, 0.0, 1.0));
     return length(bp.xy - start) > opt.knock_m || abs(up.z) < opt.knock_cos;
@@ -149,9 +155,7 @@ fn advance(env: u32, f: Fingers) -> bool {
         for (var k = 0u; k < 6u; k++) {
             box_vel[env * 6u + k] = 0.0;
         }
-        let c = ep.resets * DRAWS_PER_RESET;
-        let u = vec4<f32>(rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1u), 0.0, rand01(opt.seed, env, c + 2u));
-        let s = opt.box_lo + (opt.box_hi - opt.box_lo) * u; // x, y, z (lo = hi), yaw
+        let s = box_placement(env, ep.resets);
         let q = quat_mul(quat_axis_angle(vec3<f32>(0.0, 0.0, 1.0), s.w), vec4<f32>(0.0, 1.0, 0.0, 0.0));
         for (var k = 0u; k < 3u; k++) {
             box_pose[env * 7u + k] = s[k];
@@ -159,7 +163,8 @@ fn advance(env: u32, f: Fingers) -> bool {
         for (var k = 0u; k < 4u; k++) {
             box_pose[env * 7u + 3u + k] = q[k];
         }
-        ep.len = select(0u, min(u32(rand01(opt.seed, env, c + 3u) * f32(opt.max_len)), opt.max_len - 1u), opt.mode == MODE_RESET_SPREAD);
+        let spread = rand01(opt.seed, env, ep.resets * DRAWS_PER_RESET + 3u);
+        ep.len = select(0u, min(u32(spread * f32(opt.max_len)), opt.max_len - 1u), opt.mode == MODE_RESET_SPREAD);
         ep.sum = 0.0;
         ep.resets += 1u;
     }

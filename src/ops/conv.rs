@@ -88,15 +88,17 @@ impl Dims {
         self.w.div_ceil(self.s)
     }
 
-    /// Kernel column kx reads input column s ox + kx - 1 = s (ox + q) + r: its phase r and shift q,
-    /// and the output columns whose input lies inside the row.
-    fn tap(&self, kx: usize) -> (usize, isize, std::ops::Range<usize>) {
+    /// Kernel column kx reads input column s ox + kx - 1 = s (ox + q) + r, at r l + ox + q of a
+    /// phased row: the output columns whose input lies inside the row, and where in the phased row
+    /// the first of them reads (the rest follow contiguously).
+    fn tap(&self, kx: usize) -> (std::ops::Range<usize>, usize) {
         let (off, s) = (kx as isize - 1, self.s as isize);
         let q = off.div_euclid(s);
         let r = (off - q * s) as usize;
         let len = self.w.saturating_sub(r).div_ceil(self.s) as isize; // columns in phase r
         let start = (-q).max(0) as usize;
-        (r, q, start..((len - q).max(0) as usize).clamp(start, self.wo))
+        // start + q >= 0: the first output column reads inside the row
+        (start..((len - q).max(0) as usize).clamp(start, self.wo), r * self.l() + (start as isize + q) as usize)
     }
 
     /// Every input row an image's im2col reads: for channel c, kernel row ky and output row oy,
@@ -118,18 +120,17 @@ impl Dims {
     /// contiguous run instead of gathering every other value (which does not vectorise) three times.
     fn im2col(&self, x: &[f32], col: &mut [f32], scratch: &mut Vec<f32>) {
         let x = self.phased(x, scratch);
-        let (p, l, wo) = (self.ho * self.wo, self.l(), self.wo);
+        let (p, wo) = (self.ho * self.wo, self.wo);
         let taps = [0, 1, 2].map(|kx| self.tap(kx));
         self.rows(|at, line| {
-            for (kx, (r, q, ox)) in taps.iter().cloned().enumerate() {
+            for (kx, (ox, from)) in taps.iter().cloned().enumerate() {
                 let out = &mut col[at + kx * p..][..wo];
                 match line {
                     None => out.fill(0.0),
                     Some(line) => {
                         out[..ox.start].fill(0.0);
                         out[ox.end..].fill(0.0);
-                        let from = (line + r * l) as isize + ox.start as isize + q;
-                        out[ox.clone()].copy_from_slice(&x[from as usize..][..ox.len()]);
+                        out[ox.clone()].copy_from_slice(&x[line + from..][..ox.len()]);
                     }
                 }
             }
@@ -171,14 +172,13 @@ impl Dims {
 
     /// Adds every column gradient into the (phased) input gradient `dx` it came from.
     fn add_cols(&self, col: &[f32], dx: &mut [f32]) {
-        let (p, l) = (self.ho * self.wo, self.l());
+        let p = self.ho * self.wo;
         let taps = [0, 1, 2].map(|kx| self.tap(kx));
         self.rows(|at, line| {
             let Some(line) = line else { return };
-            for (kx, (r, q, ox)) in taps.iter().cloned().enumerate() {
-                let from = ((line + r * l) as isize + ox.start as isize + q) as usize;
-                let g = &col[at + kx * p..][ox.clone()];
-                dx[from..][..g.len()].iter_mut().zip(g).for_each(|(d, g)| *d += g);
+            for (kx, (ox, from)) in taps.iter().cloned().enumerate() {
+                let g = &col[at + kx * p..][ox];
+                dx[line + from..][..g.len()].iter_mut().zip(g).for_each(|(d, g)| *d += g);
             }
         });
     }

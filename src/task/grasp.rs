@@ -200,16 +200,17 @@ impl VecEnv for GraspEnv {
         }
         let handle = self.sim.gpu.handle(actions);
         self.step_with(&handle);
+        let (done, time_out) = (self.flat(&self.done), self.flat(&self.time_out));
         let mut episode_sums = vec![("rew_keypoints", self.flat(&self.final_sum) / self.episode_length_s)];
         if self.opt.knock_m > 0.0 {
             // the share of episodes that ended early: a knocked box (or a non-finite state)
-            episode_sums.push(("knocked", self.flat(&self.done) - self.flat(&self.time_out)));
+            episode_sums.push(("knocked", done.clone() - time_out.clone()));
         }
         Ok(Step {
             obs: self.observations(),
             reward: self.flat(&self.reward),
-            done: self.flat(&self.done),
-            time_out: self.flat(&self.time_out),
+            done,
+            time_out,
             episode_length: self.flat(&self.final_len),
             episode_return: self.flat(&self.final_sum),
             episode_sums,

@@ -45,14 +45,19 @@ pub fn keypoint_distance(opt: &TaskOpt, t: &Tree, bp: V3, bq: [f32; 4]) -> f32 {
         .fold(0.0, |s, v| s + v)
 }
 
+/// Where reset number k of environment env puts the box: x, y, z, yaw (as the shader's `box_placement`).
+fn box_placement(opt: &TaskOpt, env: u32, k: u32) -> [f32; 4] {
+    let c = k * DRAWS_PER_RESET;
+    let u = [rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1), 0.0, rand01(opt.seed, env, c + 2)];
+    std::array::from_fn(|i| opt.box_lo[i] + (opt.box_hi[i] - opt.box_lo[i]) * u[i])
+}
+
 /// Whether the box at (bp, bq) was knocked since the last of `resets` resets (as the shader's `knocked`).
 fn knocked(opt: &TaskOpt, env: u32, resets: u32, bp: V3, bq: [f32; 4]) -> bool {
     if opt.knock_m <= 0.0 {
         return false;
     }
-    let c = (resets.max(1) - 1) * DRAWS_PER_RESET;
-    let u = [rand01(opt.seed, env, c), rand01(opt.seed, env, c + 1)];
-    let start: [f32; 2] = std::array::from_fn(|k| opt.box_lo[k] + (opt.box_hi[k] - opt.box_lo[k]) * u[k]);
+    let start = box_placement(opt, env, resets.max(1) - 1);
     let up = quat_rotate(bq, [0.0, 0.0, 1.0]);
     let (dx, dy) = (bp[0] - start[0], bp[1] - start[1]);
     (dx * dx + dy * dy).sqrt() > opt.knock_m || up[2].abs() < opt.knock_cos
@@ -94,16 +99,14 @@ pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Bu
             b.ctrl[env * nv..][..nv].copy_from_slice(home);
             b.qvel[env * nv..][..nv].fill(0.0);
             b.box_vel[env * 6..][..6].fill(0.0);
-            let c = ep.resets * DRAWS_PER_RESET;
             let env_u = env as u32;
-            let u = [rand01(opt.seed, env_u, c), rand01(opt.seed, env_u, c + 1), 0.0, rand01(opt.seed, env_u, c + 2)];
-            let s: [f32; 4] = std::array::from_fn(|k| opt.box_lo[k] + (opt.box_hi[k] - opt.box_lo[k]) * u[k]);
+            let s = box_placement(opt, env_u, ep.resets);
             bp = [s[0], s[1], s[2]];
             bq = quat_mul(quat_axis_angle([0.0, 0.0, 1.0], s[3]), [0.0, 1.0, 0.0, 0.0]);
             b.box_pose[env * 7..][..3].copy_from_slice(&bp);
             b.box_pose[env * 7 + 3..][..4].copy_from_slice(&bq);
             ep.len = if opt.mode == MODE_RESET_SPREAD {
-                ((rand01(opt.seed, env_u, c + 3) * opt.max_len as f32) as u32).min(opt.max_len - 1)
+                ((rand01(opt.seed, env_u, ep.resets * DRAWS_PER_RESET + 3) * opt.max_len as f32) as u32).min(opt.max_len - 1)
             } else {
                 0
             };
