@@ -48,6 +48,15 @@ elif [ -z "${GRASP_GPU_KEEP_MESA:-}" ] && grasp_gpu_software_bookworm &&
     echo "grasp-gpu: upgrading Mesa's software Vulkan driver from Debian 12's 22.3 to bookworm-backports' (4x the engine's speed; GRASP_GPU_KEEP_MESA=1 keeps it)" >&2
     grasp_gpu_mesa_from_backports || echo "grasp-gpu: could not upgrade mesa-vulkan-drivers; going on with the installed one" >&2
 fi
+# Distributed training's build and tests (`--features mpi`, docs/distributed.md): an MPI (MPICH, from the
+# distribution) and libclang, with which rsmpi binds to it. Called by scripts/test and .ci/run only.
+grasp_gpu_mpi() {
+    { command -v mpiexec >/dev/null && command -v mpicc >/dev/null && ldconfig -p | grep -q 'libclang[-.0-9]*\.so'; } && return 0
+    command -v apt-get >/dev/null || return 1
+    echo "grasp-gpu: installing MPICH and libclang for the distributed tests (mpich libmpich-dev libclang-dev)" >&2
+    grasp_gpu_apt apt-get update -qq && grasp_gpu_apt env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mpich libmpich-dev libclang-dev >/dev/null
+}
+
 command -v cargo >/dev/null || { echo "grasp-gpu: cargo not found; install Rust (rustup) first" >&2; exit 1; }
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/grasp-gpu/target}"
 # The checkout being built: build.rs reruns when it changes (two clones, one target folder).

@@ -90,8 +90,13 @@ pub fn run(cli: Cli) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            let usage = e.chain().any(|c| c.is::<crate::gpu::NoAdapter>() || c.is::<InputError>());
-            ExitCode::from(if usage { 2 } else { 1 })
+            ExitCode::from(exit_code(&e))
         }
     }
+}
+
+/// 2 for bad input or no usable GPU adapter, else 1.
+fn exit_code(e: &anyhow::Error) -> u8 {
+    let usage = e.chain().any(|c| c.is::<crate::gpu::NoAdapter>() || c.is::<InputError>());
+    if usage { 2 } else { 1 }
 }

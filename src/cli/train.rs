@@ -10,6 +10,7 @@ use crate::rl::Stage;
 use crate::rl::algorithms::Bc;
 use crate::rl::algorithms::Ppo;
 use crate::rl::checkpoint;
+use crate::rl::distributed::{Ranks, share};
 use crate::rl::env::{VecEnv, VisionEnv};
 use crate::rl::runners::Distiller;
 use crate::rl::runners::Runner;
@@ -54,9 +55,28 @@ pub struct Args {
     /// Parent folder of the log folders.
     #[arg(long, default_value = "logs")]
     pub logs: PathBuf,
+    /// Under mpiexec (a build with `--features mpi`, docs/distributed.md): a rank that has waited
+    /// this many seconds for the others in one exchange stops with an error (a rank died).
+    #[arg(long, default_value_t = 600.0, value_name = "S")]
+    pub rank_timeout: f64,
 }
 
+/// Trains; under mpiexec, one rank of a data-parallel run. A rank that fails ends every rank
+/// (MPI_Abort), so that none waits for it.
 pub fn run(cfg: &Config, args: &Args) -> Result<()> {
+    if !(args.rank_timeout > 0.0) {
+        return Err(InputError::msg(format!("--rank-timeout must be positive, not {}", args.rank_timeout)));
+    }
+    let ranks = Ranks::init(args.rank_timeout).map_err(InputError::wrap)?;
+    let result = train(cfg, args, &ranks);
+    if let (Err(e), true) = (&result, ranks.size() > 1) {
+        eprintln!("error: rank {} of {}: {e:#}", ranks.rank(), ranks.size());
+        ranks.abort(super::exit_code(e).into());
+    }
+    result
+}
+
+fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
     let mut cfg = cfg.clone();
     let (envs, iters, save) = match args.stage {
         Stage::Rl => (&mut cfg.ppo.num_envs, &mut cfg.ppo.max_iterations, &mut cfg.ppo.save_interval),
@@ -78,6 +98,17 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     }
     cfg.check().map_err(InputError::wrap)?; // the overrides face the same checks as a file
     let dir = args.logs.join(format!("{}_{}", cfg.ppo.experiment, args.stage.name()));
+    let saved = cfg.clone(); // the run's configuration, every rank's together
+    // each rank: its share of the environments, its own random streams (seed + rank)
+    let envs = match args.stage {
+        Stage::Rl => &mut cfg.ppo.num_envs,
+        Stage::Bc => &mut cfg.bc.num_envs,
+    };
+    *envs = share(*envs, ranks).map_err(InputError::wrap)?;
+    cfg.task.seed += ranks.rank() as u32;
+    if ranks.size() > 1 {
+        crate::gpu::use_slot(ranks.local_rank()); // one GPU each where the machine has several
+    }
     let existing = checkpoint::list(&dir, args.stage.checkpoints());
     if !existing.is_empty() && !args.resume {
         return Err(InputError::msg(format!(
@@ -87,7 +118,7 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
         )));
     }
     if args.stage == Stage::Bc {
-        return distill(cfg, args, dir);
+        return distill(cfg, &saved, args, dir, ranks);
     }
 
     let env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
@@ -95,29 +126,61 @@ pub fn run(cfg: &Config, args: &Args) -> Result<()> {
     let (nn, on_cpu) = args.nn_device.pick(gpu);
     nn.seed(cfg.task.seed as u64);
     let (num_obs, num_actions) = (env.obs_groups()[0].1, env.num_actions());
-    let ppo = Ppo::new(&cfg.ppo, num_obs, num_actions, &nn, cfg.task.seed as u64);
+    let mut ppo = Ppo::new(&cfg.ppo, num_obs, num_actions, &nn, cfg.task.seed as u64);
+    ppo.ranks = ranks.clone();
     let mut runner = Runner::new(env, ppo, dir.clone(), gpu.device.clone())?;
     if args.resume {
         match runner.resume().map_err(InputError::wrap)? {
-            Some(p) => eprintln!("resuming from {} (iteration {}, learning rate {:.2e})", p.display(), runner.iteration, runner.ppo.lr),
-            None => eprintln!("--resume: no checkpoint in {}, starting afresh", dir.display()),
+            Some(p) => {
+                say(ranks, format!("resuming from {} (iteration {}, learning rate {:.2e})", p.display(), runner.iteration, runner.ppo.lr))
+            }
+            None => say(ranks, format!("--resume: no checkpoint in {}, starting afresh", dir.display())),
         }
     }
-    std::fs::write(dir.join("config.toml"), cfg.to_toml())
-        .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
-    eprintln!(
-        "training the teacher: {} envs, iterations {}..{}, environments on {} ({:?}), networks on {}; logs in {}",
-        cfg.ppo.num_envs,
-        runner.iteration,
-        cfg.ppo.max_iterations,
-        gpu.adapter.name,
-        gpu.adapter.backend,
-        if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },
-        dir.display()
+    runner.ppo.model = ranks.broadcast_module(runner.ppo.model.clone());
+    write_config(&saved, &dir, ranks)?;
+    say(
+        ranks,
+        format!(
+            "training the teacher: {}, iterations {}..{}, environments on {} ({:?}), networks on {}; logs in {}",
+            envs_text(saved.ppo.num_envs, ranks),
+            runner.iteration,
+            cfg.ppo.max_iterations,
+            gpu.adapter.name,
+            gpu.adapter.backend,
+            if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },
+            dir.display()
+        ),
     );
     on_ctrl_c(runner.stop.clone())?;
-    let progress = Progress::new(runner.iteration, cfg.ppo.max_iterations);
-    runner.learn(cfg.ppo.max_iterations, progress)
+    match ranks.is_root() {
+        true => runner.learn(cfg.ppo.max_iterations, Progress::new(runner.iteration, cfg.ppo.max_iterations)),
+        false => runner.learn(cfg.ppo.max_iterations, |_: &str| {}),
+    }
+}
+
+/// A line on stderr, from rank 0 only.
+fn say(ranks: &Ranks, line: String) {
+    if ranks.is_root() {
+        eprintln!("{line}");
+    }
+}
+
+/// "2048 envs", or "2048 envs (1024 on each of 2 ranks)".
+fn envs_text(total: usize, ranks: &Ranks) -> String {
+    match ranks.size() {
+        1 => format!("{total} envs"),
+        n => format!("{total} envs ({} on each of {n} ranks)", total / n),
+    }
+}
+
+/// The run's configuration as config.toml in the log folder (rank 0).
+fn write_config(cfg: &Config, dir: &std::path::Path, ranks: &Ranks) -> Result<()> {
+    if ranks.is_root() {
+        std::fs::write(dir.join("config.toml"), cfg.to_toml())
+            .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
+    }
+    Ok(())
 }
 
 /// The first Ctrl-C sets `stop` (the loop saves and returns after its iteration), a second exits.
@@ -131,7 +194,7 @@ fn on_ctrl_c(stop: Arc<AtomicBool>) -> Result<()> {
     .context("cannot install the Ctrl-C handler")
 }
 
-fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
+fn distill(cfg: Config, saved: &Config, args: &Args, dir: PathBuf, ranks: &Ranks) -> Result<()> {
     let (teacher_path, teacher_cfg) = checkpoint::find_teacher(&cfg, args.teacher.as_deref(), &args.logs)?;
     let b = &cfg.bc;
     let env = StereoGrasp::new(&cfg, b.num_envs).map_err(InputError::wrap)?;
@@ -158,31 +221,40 @@ fn distill(cfg: Config, args: &Args, dir: PathBuf) -> Result<()> {
         );
         return Err(InputError::msg(msg));
     }
-    let bc = Bc::new(&cfg, &nn);
+    let mut bc = Bc::new(&cfg, &nn);
+    bc.ranks = ranks.clone();
     let mut d = Distiller::new(env, bc, teacher, dir.clone(), gpu.device.clone(), cfg.task.seed as u64)?;
     if args.resume {
         match d.resume().map_err(InputError::wrap)? {
-            Some((p, buffer)) => eprintln!("resuming from {} (iteration {}), {buffer}", p.display(), d.iteration),
-            None => eprintln!("--resume: no checkpoint in {}, starting afresh", dir.display()),
+            Some((p, buffer)) => say(ranks, format!("resuming from {} (iteration {}), {buffer}", p.display(), d.iteration)),
+            None => say(ranks, format!("--resume: no checkpoint in {}, starting afresh", dir.display())),
         }
     }
-    std::fs::write(dir.join("config.toml"), cfg.to_toml())
-        .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
-    eprintln!(
-        "distilling {} into the student: {} envs x {} steps per iteration, iterations {}..{}, buffer {} samples ({:.0} MiB); environments on {} ({:?}), networks on {}; logs in {}",
-        teacher_path.display(),
-        b.num_envs,
-        b.steps_per_env,
-        d.iteration,
-        b.max_iterations,
-        b.buffer_steps * b.num_envs,
-        d.buffer_bytes() as f64 / (1 << 20) as f64,
-        gpu.adapter.name,
-        gpu.adapter.backend,
-        if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },
-        dir.display()
+    d.bc.model = ranks.broadcast_module(d.bc.model.clone());
+    if let Some(ema) = &mut d.bc.ema {
+        ema.model = ranks.broadcast_module(ema.model.clone());
+    }
+    write_config(saved, &dir, ranks)?;
+    say(
+        ranks,
+        format!(
+            "distilling {} into the student: {} x {} steps per iteration, iterations {}..{}, buffer {} samples ({:.0} MiB) a rank; environments on {} ({:?}), networks on {}; logs in {}",
+            teacher_path.display(),
+            envs_text(saved.bc.num_envs, ranks),
+            b.steps_per_env,
+            d.iteration,
+            b.max_iterations,
+            b.buffer_steps * b.num_envs,
+            d.buffer_bytes() as f64 / (1 << 20) as f64,
+            gpu.adapter.name,
+            gpu.adapter.backend,
+            if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },
+            dir.display()
+        ),
     );
     on_ctrl_c(d.stop.clone())?;
-    let progress = Progress::new(d.iteration, b.max_iterations);
-    d.learn(b.max_iterations, progress)
+    match ranks.is_root() {
+        true => d.learn(b.max_iterations, Progress::new(d.iteration, b.max_iterations)),
+        false => d.learn(b.max_iterations, |_: &str| {}),
+    }
 }

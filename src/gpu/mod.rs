@@ -49,6 +49,30 @@ pub struct Raw {
     pub queue: wgpu::Queue,
 }
 
+/// A distributed run's local rank (`use_slot`): on a machine with several hardware GPUs, the
+/// ranks on it take one each, in turn.
+static ADAPTER_SLOT: OnceLock<usize> = OnceLock::new();
+
+/// Makes this process's GPU the `slot`-th hardware adapter (modulo their number) where the machine
+/// has several; before the first `Gpu::get`. With one GPU (or only a software one) every slot shares it.
+pub fn use_slot(slot: usize) {
+    let _ = ADAPTER_SLOT.set(slot);
+}
+
+/// The `slot`-th (modulo) of the machine's hardware adapters, where it has more than one.
+fn nth_gpu(instance: &wgpu::Instance, slot: usize) -> Option<wgpu::Adapter> {
+    let mut gpus: Vec<wgpu::Adapter> = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY))
+        .into_iter()
+        .filter(|a| matches!(a.get_info().device_type, wgpu::DeviceType::DiscreteGpu | wgpu::DeviceType::IntegratedGpu))
+        .collect();
+    // one order on every rank: by bus position where the driver tells it, else by name
+    gpus.sort_by_key(|a| {
+        let i = a.get_info();
+        (i.device_pci_bus_id.clone(), i.name.clone())
+    });
+    (gpus.len() > 1).then(|| gpus.swap_remove(slot % gpus.len()))
+}
+
 impl Gpu {
     /// The process-wide context, created on first use. Registering a device with Burn twice would
     /// make a second runtime with its own memory pools, so there is exactly one.
@@ -69,11 +93,18 @@ impl Gpu {
             backends: wgpu::Backends::PRIMARY,
             ..wgpu::InstanceDescriptor::new_without_display_handle()
         });
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            ..Default::default()
-        }))
-        .map_err(|e| NoAdapter(e.to_string()))?;
+        let adapter = match ADAPTER_SLOT.get() {
+            Some(&slot) => nth_gpu(&instance, slot),
+            None => None,
+        };
+        let adapter = match adapter {
+            Some(a) => a,
+            None => pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                ..Default::default()
+            }))
+            .map_err(|e| NoAdapter(e.to_string()))?,
+        };
         let info = adapter.get_info();
         let limits = adapter.limits();
         // CubeCL reads dtype support and limits from the adapter, so the device gets all of both.

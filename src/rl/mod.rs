@@ -7,6 +7,7 @@
 pub mod algorithms;
 pub mod checkpoint;
 pub mod crc32c;
+pub mod distributed;
 pub mod env;
 pub mod import;
 pub mod networks;

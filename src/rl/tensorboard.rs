@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 
 pub struct EventWriter {
     path: PathBuf,
-    out: BufWriter<File>,
+    /// None: a writer that keeps nothing (a distributed run's ranks but 0).
+    out: Option<BufWriter<File>>,
 }
 
 impl EventWriter {
@@ -21,12 +22,17 @@ impl EventWriter {
         let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_else(|_| "localhost".into());
         let path = dir.join(format!("events.out.tfevents.{secs}.{host}"));
         let out = BufWriter::new(File::create(&path).with_context(|| format!("cannot create {}", path.display()))?);
-        let mut w = Self { path, out };
+        let mut w = Self { path, out: Some(out) };
         let mut ev = Vec::new();
         double_field(&mut ev, 1, wall_time());
         bytes_field(&mut ev, 3, b"brain.Event:2");
         w.record(&ev)?;
         Ok(w)
+    }
+
+    /// A writer that writes nothing.
+    pub fn none() -> Self {
+        Self { path: PathBuf::new(), out: None }
     }
 
     pub fn path(&self) -> &Path {
@@ -57,16 +63,19 @@ impl EventWriter {
 
     /// Makes everything written so far durable (TensorBoard may read the file while training runs).
     pub fn flush(&mut self) -> Result<()> {
-        self.out.flush()?;
+        if let Some(out) = &mut self.out {
+            out.flush()?;
+        }
         Ok(())
     }
 
     fn record(&mut self, data: &[u8]) -> Result<()> {
+        let Some(out) = &mut self.out else { return Ok(()) };
         let len = (data.len() as u64).to_le_bytes();
-        self.out.write_all(&len)?;
-        self.out.write_all(&masked_crc(&len).to_le_bytes())?;
-        self.out.write_all(data)?;
-        self.out.write_all(&masked_crc(data).to_le_bytes())?;
+        out.write_all(&len)?;
+        out.write_all(&masked_crc(&len).to_le_bytes())?;
+        out.write_all(data)?;
+        out.write_all(&masked_crc(data).to_le_bytes())?;
         Ok(())
     }
 }

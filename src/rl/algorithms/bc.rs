@@ -4,6 +4,7 @@
 
 use super::optim::{adam, clip_grad_norm};
 use crate::config::{BcConfig, Config};
+use crate::rl::distributed::Ranks;
 use crate::rl::networks::Student;
 use crate::rl::networks::student::unit_rows;
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
@@ -141,6 +142,8 @@ pub struct Bc {
     pub device: Device,
     /// Wait for the device after the forward pass and time it (`bench bc`; costs a sync).
     pub profile: bool,
+    /// The ranks this update is shared with (docs/distributed.md): one by default.
+    pub ranks: Ranks,
 }
 
 impl Bc {
@@ -149,7 +152,16 @@ impl Bc {
         let b = &cfg.bc;
         let model = Student::new(b, &device.clone().autodiff());
         let ema = (b.ema_decay > 0.0).then(|| Ema::new(&model, b.ema_decay));
-        Self { cfg: b.clone(), pose_scale: PoseScale::new(cfg), model, opt: adam().init(), ema, device: device.clone(), profile: false }
+        Self {
+            cfg: b.clone(),
+            pose_scale: PoseScale::new(cfg),
+            model,
+            opt: adam().init(),
+            ema,
+            device: device.clone(),
+            profile: false,
+            ranks: Ranks::default(),
+        }
     }
 
     /// The student that acts and is saved for evaluation (inference mode, on `device`): the moving
@@ -174,8 +186,15 @@ impl Bc {
             }
             false => None,
         };
-        let grads = clip_grad_norm(&self.model, GradientsParams::from_grads(loss.backward(), &self.model), self.cfg.max_grad_norm);
+        let grads = self.ranks.mean_gradients(&self.model, GradientsParams::from_grads(loss.backward(), &self.model));
+        let grads = clip_grad_norm(&self.model, grads, self.cfg.max_grad_norm);
         self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
+        if self.ranks.size() > 1 {
+            // Each rank's BatchNorm saw its own batch: their running statistics averaged keep the
+            // ranks' students the same (valid() first folds the forward's update into them).
+            let _ = self.model.valid();
+            self.model = self.ranks.mean_running_stats(self.model.clone());
+        }
         if let Some(ema) = &mut self.ema {
             ema.update(&self.model);
         }

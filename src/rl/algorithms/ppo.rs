@@ -4,6 +4,7 @@
 
 use super::optim::{adam, clip_grad_norm, permutation};
 use crate::config::PpoConfig;
+use crate::rl::distributed::Ranks;
 use crate::rl::networks::actor_critic::{ActorCritic, entropy, kl_mean, log_prob};
 use crate::rl::storage::Rollout;
 use burn::optim::{GradientsParams, ModuleOptimizer};
@@ -33,6 +34,8 @@ pub struct Ppo {
     pub opt: ModuleOptimizer,
     pub lr: f64,
     pub device: Device,
+    /// The ranks this update is shared with (docs/distributed.md): one by default.
+    pub ranks: Ranks,
     rng: u64,
 }
 
@@ -50,6 +53,7 @@ impl Ppo {
             opt: adam().init(),
             lr: cfg.learning_rate,
             device: device.clone(),
+            ranks: Ranks::default(),
             rng: seed ^ 0x9E37_79B9_7F4A_7C15,
         }
     }
@@ -70,8 +74,8 @@ impl Ppo {
         let cat2 = |v: &[Tensor<2>]| Tensor::cat(v.to_vec(), 0);
         let (obs, actions, old_lp, old_v, old_mean) = (cat2(&r.obs), cat2(&r.actions), cat1(&r.log_probs), cat1(&r.values), cat2(&r.means));
         let (returns, advantages) = (cat1(&returns), cat1(&advantages));
-        // advantages normalised over the whole batch (rsl_rl's default)
-        let advantages = (advantages.clone() - advantages.clone().mean()) / (advantages.var(0).sqrt() + 1e-8);
+        // advantages normalised over the whole batch (rsl_rl's default), every rank's together
+        let advantages = normalise(advantages, &self.ranks);
         let old_std = self.model.std.val().clamp_min(1e-4).detach().without_autodiff();
 
         let n = obs.dims()[0];
@@ -89,7 +93,10 @@ impl Ppo {
                     (pick2(&obs), pick2(&actions), pick1(&old_lp), pick1(&old_v), pick2(&old_mean), pick1(&returns), pick1(&advantages));
 
                 let (mean, std) = self.model.policy(o.clone());
-                let kl = kl_mean(om, old_std.clone(), mean.clone().detach(), std.clone().detach()).into_scalar::<f32>();
+                // every rank adapts its learning rate to the same (mean) KL
+                let mut kl = [kl_mean(om, old_std.clone(), mean.clone().detach(), std.clone().detach()).into_scalar::<f32>()];
+                self.ranks.mean(&mut kl);
+                let [kl] = kl;
                 kl_sum += kl;
                 if c.schedule == "adaptive" {
                     if kl > 2.0 * c.desired_kl {
@@ -110,6 +117,7 @@ impl Ppo {
                 let ent = entropy(std);
                 let loss = surrogate.clone() + value_loss.clone() * c.value_loss_coef - ent.clone() * c.entropy_coef;
                 let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+                let grads = self.ranks.mean_gradients(&self.model, grads);
                 let grads = clip_grad_norm(&self.model, grads, c.max_grad_norm);
                 self.model = self.opt.step(self.lr, self.model.clone(), grads);
                 for (s, t) in sums.iter_mut().zip([value_loss, surrogate, ent]) {
@@ -121,6 +129,24 @@ impl Ppo {
         let [vl, sl, en] = sums;
         UpdateStats { value_loss: read(vl), surrogate_loss: read(sl), entropy: read(en), kl: kl_sum / updates }
     }
+}
+
+/// (a - mean) / (std + 1e-8) over every rank's advantages `a` (the standard deviation unbiased,
+/// torch's), from their sums: the same numbers on one rank as on the ranks that hold its parts.
+fn normalise(a: Tensor<1>, ranks: &Ranks) -> Tensor<1> {
+    if ranks.size() == 1 {
+        return (a.clone() - a.clone().mean()) / (a.var(0).sqrt() + 1e-8);
+    }
+    let v: Vec<f32> = a.clone().into_data().iter::<f32>().collect();
+    // two passes (the mean, then the squares about it), as the variance of one rank is taken
+    let mut s = [v.len() as f64, v.iter().map(|&x| x as f64).sum()];
+    ranks.sum(&mut s);
+    let [n, sum] = s;
+    let mean = sum / n;
+    let mut sq = [v.iter().map(|&x| (x as f64 - mean).powi(2)).sum()];
+    ranks.sum(&mut sq);
+    let std = (sq[0] / (n - 1.0)).sqrt();
+    (a - mean as f32) / (std as f32 + 1e-8)
 }
 
 /// Generalised advantage estimation over a rollout (rsl_rl's): returns and advantages per step.

@@ -7,12 +7,13 @@
 //! student, its optimizer and its buffer (a buffer.bin made for another buffer size is left, and the
 //! buffer refills).
 
-use super::{Report, keep, save_or_stop};
+use super::{Report, agree_stop, keep, save_or_stop};
 use crate::config::BcConfig;
 use crate::rl::algorithms::Bc;
 use crate::rl::algorithms::bc::{Ema, dagger, hand_near_box};
 use crate::rl::algorithms::optim::permutation;
 use crate::rl::checkpoint::{self, Blocks, STUDENT};
+use crate::rl::distributed::checksum;
 use crate::rl::env::VisionEnv;
 use crate::rl::networks::Mlp;
 use crate::rl::storage::{Batch, Buffer};
@@ -130,8 +131,14 @@ pub struct Distiller<E: VisionEnv> {
 impl<E: VisionEnv> Distiller<E> {
     pub fn new(env: E, bc: Bc, teacher: Mlp, log_dir: PathBuf, env_device: Device, seed: u64) -> Result<Self> {
         let buffer = Buffer::new(bc.cfg.buffer_steps * env.num_envs(), env.image_shape(), &bc.device);
-        std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
-        let writer = EventWriter::create(&log_dir)?;
+        // rank 0 alone writes the log folder
+        let writer = match bc.ranks.is_root() {
+            true => {
+                std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
+                EventWriter::create(&log_dir)?
+            }
+            false => EventWriter::none(),
+        };
         Ok(Self {
             env,
             bc,
@@ -196,6 +203,12 @@ impl<E: VisionEnv> Distiller<E> {
     /// is a moving average, the trained weights), then the buffer.
     pub fn save(&self) -> Result<PathBuf> {
         let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
+        // rank 0 alone writes, once every rank's student (trained and averaged) is checked to be its
+        let ranks = &self.bc.ranks;
+        ranks.agree(checksum(&self.bc.model) ^ checksum(&self.bc.policy()).rotate_left(1))?;
+        if !ranks.is_root() {
+            return Ok(path);
+        }
         let header = Header::new(&self.bc.cfg, self.env.image_shape(), self.iteration);
         let trained = self.bc.ema.is_some().then(|| self.bc.model.clone());
         checkpoint::write(&path, &header, self.bc.policy(), &self.bc.opt, trained)?;
@@ -318,7 +331,8 @@ impl<E: VisionEnv> Distiller<E> {
                 t.scalar("Buffer/size", it, filled as f32)?;
                 t.scalar("Perf/collection_time", it, collection as f32)?;
                 t.scalar("Perf/update_time", it, update as f32)?;
-                t.scalar("Perf/total_fps", it, (steps as f64 / (collection + update)) as f32)?;
+                // every rank's steps
+                t.scalar("Perf/total_fps", it, ((steps * self.bc.ranks.size()) as f64 / (collection + update)) as f32)?;
                 t.resident_memory(it)?;
                 t.scalar("Train/student_action_fraction", it, w.student_steps / w.steps)?;
                 if w.episodes > 0.0 {
@@ -339,6 +353,7 @@ impl<E: VisionEnv> Distiller<E> {
                 filled,
             );
             log.iteration(self.iteration, until, &summary, self.total_time, Some(eta));
+            agree_stop(&self.stop, &self.bc.ranks);
             if save_or_stop(self.iteration, until, cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }

@@ -55,6 +55,13 @@ impl<F: FnMut(&str)> Report for F {
     }
 }
 
+/// Every rank stops at the same iteration: `stop` (Ctrl-C) set on all where any rank's is.
+pub fn agree_stop(stop: &AtomicBool, ranks: &crate::rl::distributed::Ranks) {
+    if ranks.any(stop.load(Ordering::SeqCst)) {
+        stop.store(true, Ordering::SeqCst);
+    }
+}
+
 /// The end of a training iteration: a checkpoint every `interval` iterations, at `until` and after
 /// Ctrl-C (`stop`); true when the loop must stop.
 pub fn save_or_stop(

@@ -3,10 +3,11 @@
 //! environments (Burn's CPU backend when the GPU is a software one): then observations come in and
 //! actions go out once per step, the only copies.
 
-use super::{Report, keep, save_or_stop};
+use super::{Report, agree_stop, keep, save_or_stop};
 use crate::rl::algorithms::Ppo;
 use crate::rl::algorithms::ppo::UpdateStats;
 use crate::rl::checkpoint;
+use crate::rl::distributed::checksum;
 use crate::rl::env::VecEnv;
 use crate::rl::storage::Rollout;
 use crate::rl::tensorboard::EventWriter;
@@ -49,8 +50,14 @@ impl<E: VecEnv> Runner<E> {
             .find(|(g, _)| *g == "policy")
             .map(|(_, n)| *n)
             .context("the environment has no \"policy\" observations")?;
-        std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
-        let writer = EventWriter::create(&log_dir)?;
+        // rank 0 alone writes the log folder
+        let writer = match ppo.ranks.is_root() {
+            true => {
+                std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
+                EventWriter::create(&log_dir)?
+            }
+            false => EventWriter::none(),
+        };
         Ok(Self {
             env,
             ppo,
@@ -73,9 +80,13 @@ impl<E: VecEnv> Runner<E> {
         Ok(Some(path))
     }
 
+    /// Writes model_<iteration>.ckpt (rank 0, once every rank's networks are checked to be its).
     pub fn save(&self) -> Result<PathBuf> {
         let path = checkpoint::path(&self.log_dir, checkpoint::TEACHER, self.iteration);
-        checkpoint::save(&path, &self.ppo, self.iteration, self.num_obs, self.env.num_actions())?;
+        self.ppo.ranks.agree(checksum(&self.ppo.model))?;
+        if self.ppo.ranks.is_root() {
+            checkpoint::save(&path, &self.ppo, self.iteration, self.num_obs, self.env.num_actions())?;
+        }
         Ok(path)
     }
 
@@ -123,7 +134,8 @@ impl<E: VecEnv> Runner<E> {
             let stats = self.ppo.update(&r, last_values);
             let learning = t1.elapsed().as_secs_f64();
             self.iteration += 1;
-            let steps = (self.ppo.cfg.steps_per_env * self.env.num_envs()) as u64;
+            // every rank's steps (each steps its share of the environments)
+            let steps = (self.ppo.cfg.steps_per_env * self.env.num_envs() * self.ppo.ranks.size()) as u64;
             self.total_steps += steps;
             self.total_time += collection + learning;
             let summary = self.log_iteration(&stats, ep, steps, collection, learning)?;
@@ -137,6 +149,7 @@ impl<E: VecEnv> Runner<E> {
                 _ => Some((self.total_time - first_s) / (done - 1) as f64 * (until - self.iteration) as f64),
             };
             log.iteration(self.iteration, until, &summary, self.total_time, eta);
+            agree_stop(&self.stop, &self.ppo.ranks);
             if save_or_stop(self.iteration, until, self.ppo.cfg.save_interval, &self.stop, || self.save(), &mut log)? {
                 break;
             }
