@@ -124,6 +124,26 @@ fn no_adapter_exits_2_naming_the_software_driver() {
     assert!(!stderr(&o).contains("panicked"));
 }
 
+/// A build without MPI that mpiexec starts as several processes (MPICH's PMI_SIZE, Open MPI's
+/// OMPI_COMM_WORLD_SIZE) would train each alone into the same folder: it refuses.
+#[cfg(not(feature = "mpi"))]
+#[test]
+fn a_build_without_mpi_started_as_several_ranks_or_a_bad_rank_timeout_refuses_to_train() {
+    for var in ["PMI_SIZE", "OMPI_COMM_WORLD_SIZE"] {
+        let logs = tmp(&format!("ranks-{var}"));
+        let o = bin().args(["train", "--stage", "rl", "--logs"]).arg(&logs).env(var, "2").output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        let errs = our_errors(&o);
+        assert!(errs.len() == 1 && errs[0].contains("one of 2 processes") && errs[0].contains("--features mpi"), "{}", stderr(&o));
+        assert!(!logs.exists(), "nothing written");
+    }
+    let logs = tmp("ranks-timeout");
+    let o = bin().args(["train", "--stage", "rl", "--rank-timeout", "0", "--logs"]).arg(&logs).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(our_errors(&o).len() == 1 && our_errors(&o)[0].contains("--rank-timeout must be positive"), "{}", stderr(&o));
+    assert!(!logs.exists(), "nothing written");
+}
+
 #[test]
 fn info_names_the_adapter() {
     let o = bin().arg("info").output().unwrap();

@@ -188,14 +188,14 @@ fn rank_of(pid: u32) -> Option<usize> {
     })
 }
 
-/// A teacher's training under two ranks, `--rank-timeout 20`, once it has written two checkpoints:
+/// A teacher's training under two ranks, `--rank-timeout 60` (the first iteration, which compiles the shaders, may keep one rank waiting for the other), once it has written two checkpoints:
 /// the job, rank 1's process id, the log folder.
 fn running_job(name: &str) -> (std::process::Child, u32, std::path::PathBuf) {
     let logs = tmp("distributed", name);
     let cfg = logs.with_extension("toml");
     std::fs::write(&cfg, "[ppo]\nsteps_per_env = 4\nactor_hidden = [16]\ncritic_hidden = [16]\n").unwrap();
     let mut job = mpiexec(grasp_gpu())
-        .args(["train", "--stage", "rl", "-B", "64", "--max-iterations", "100000", "--save-interval", "1", "--rank-timeout", "20", "-c"])
+        .args(["train", "--stage", "rl", "-B", "64", "--max-iterations", "100000", "--save-interval", "1", "--rank-timeout", "60", "-c"])
         .arg(&cfg)
         .arg("--logs")
         .arg(&logs)
@@ -245,10 +245,10 @@ fn a_killed_or_hung_rank_ends_the_run_in_bounded_time_ctrl_c_stops_it_and_the_la
     let (job, rank1, dir) = running_job("hung");
     Command::new("kill").args(["-STOP", &rank1.to_string()]).status().unwrap();
     let (status, waited, err) = ended(job);
-    let _ = Command::new("kill").args(["-9", &rank1.to_string()]).status();
-    assert!(!status.success() && waited < Duration::from_secs(80), "after {waited:?} ({status}): {err}");
+    let _ = Command::new("kill").args(["-9", &rank1.to_string()]).stderr(Stdio::null()).status(); // where the launcher has not
+    assert!(!status.success() && waited < Duration::from_secs(150), "after {waited:?} ({status}): {err}");
     let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert!(lines.len() == 1 && lines[0].contains("rank 0 of 2") && lines[0].contains("did not answer for 20 s"), "{err}");
+    assert!(lines.len() == 1 && lines[0].contains("rank 0 of 2") && lines[0].contains("did not answer for 60 s"), "{err}");
     newest_loads(&dir);
     // Ctrl-C (mpiexec passes it on to every rank): they stop at one iteration, saved, exit 0
     let (job, _, dir) = running_job("interrupted");

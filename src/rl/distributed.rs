@@ -202,35 +202,51 @@ fn watchdog(since: std::sync::Arc<std::sync::atomic::AtomicU64>, epoch: std::tim
     });
 }
 
-/// Every float tensor of `m` (its parameters, then any running statistics among them, in visiting
-/// order), flattened into one vector.
-pub fn flat<M: Module>(m: &M) -> Vec<f32> {
-    struct Flat(Vec<f32>);
-    impl ModuleVisitor for Flat {
+/// The float tensors of `m` (parameters and running statistics, in visiting order) that `pick`
+/// chooses by whether they require a gradient, flattened into one vector.
+fn gather<M: Module>(m: &M, pick: fn(bool) -> bool) -> Vec<f32> {
+    struct Gather(Vec<f32>, fn(bool) -> bool);
+    impl ModuleVisitor for Gather {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0.extend(p.val().into_data().iter::<f32>());
+            let t = p.val();
+            if (self.1)(t.is_require_grad()) {
+                self.0.extend(t.into_data().iter::<f32>());
+            }
         }
     }
-    let mut f = Flat(Vec::new());
-    m.visit(&mut f);
-    f.0
+    let mut g = Gather(Vec::new(), pick);
+    m.visit(&mut g);
+    g.0
 }
 
-/// `m` with its float tensors taken from `values` (ordered as `flat` gives them), the ones that
-/// require a gradient still requiring it.
-pub fn with_flat<M: Module>(m: M, values: &[f32]) -> M {
-    struct Set<'a>(&'a [f32]);
-    impl ModuleMapper for Set<'_> {
+/// `m` with the tensors `pick` chooses taken from `values` (ordered as `gather` gives them), each
+/// still requiring a gradient where it did.
+fn scatter<M: Module>(m: M, values: &[f32], pick: fn(bool) -> bool) -> M {
+    struct Scatter<'a>(&'a [f32], fn(bool) -> bool);
+    impl ModuleMapper for Scatter<'_> {
         fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
             p.map(|t| {
                 let (shape, grad) = (t.shape(), t.is_require_grad());
+                if !(self.1)(grad) {
+                    return t;
+                }
                 let (mine, rest) = self.0.split_at(shape.num_elements());
                 self.0 = rest;
                 Tensor::from_data(TensorData::new(mine.to_vec(), shape), &t.device()).set_require_grad(grad)
             })
         }
     }
-    m.map(&mut Set(values))
+    m.map(&mut Scatter(values, pick))
+}
+
+/// Every float tensor of `m` (its parameters and running statistics, in visiting order), flattened.
+pub fn flat<M: Module>(m: &M) -> Vec<f32> {
+    gather(m, |_| true)
+}
+
+/// `m` with its float tensors taken from `values` (ordered as `flat` gives them).
+pub fn with_flat<M: Module>(m: M, values: &[f32]) -> M {
+    scatter(m, values, |_| true)
 }
 
 /// A checksum of `m`'s float tensors' bits (FNV-1a): equal on two ranks where their weights are.
@@ -287,34 +303,10 @@ impl Ranks {
         if self.size() == 1 {
             return m;
         }
-        struct Gather(Vec<f32>);
-        impl ModuleVisitor for Gather {
-            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                let t = p.val();
-                if !t.is_require_grad() {
-                    self.0.extend(t.into_data().iter::<f32>());
-                }
-            }
-        }
-        struct Set<'a>(&'a [f32]);
-        impl ModuleMapper for Set<'_> {
-            fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
-                p.map(|t| {
-                    if t.is_require_grad() {
-                        return t;
-                    }
-                    let shape = t.shape();
-                    let (mine, rest) = self.0.split_at(shape.num_elements());
-                    self.0 = rest;
-                    Tensor::from_data(TensorData::new(mine.to_vec(), shape), &t.device())
-                })
-            }
-        }
-        let mut g = Gather(Vec::new());
-        m.visit(&mut g);
-        let mut v = g.0;
+        let running = |grad: bool| !grad;
+        let mut v = gather(&m, running);
         self.mean(&mut v);
-        m.map(&mut Set(&v))
+        scatter(m, &v, running)
     }
 }
 
