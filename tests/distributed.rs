@@ -160,8 +160,8 @@ fn a_two_rank_update_on_halves_of_a_rollout_equals_one_rank_on_the_whole() {
     assert!(a != flat(&rollout(envs).0.model), "the update changed the weights");
     assert!((whole.lr - shared.lr).abs() < 1e-12, "the same learning rate: {} and {}", whole.lr, shared.lr);
     // bit-identical on both ranks, and a rank's checksum that differs is caught on both
-    ranks.agree(checksum(&shared.model)).unwrap();
-    assert!(ranks.agree(ranks.rank() as u64).is_err());
+    ranks.agree(|| checksum(&shared.model)).unwrap();
+    assert!(ranks.agree(|| ranks.rank() as u64).is_err());
 }
 
 /// The processes whose parent is `pid`.

@@ -238,7 +238,7 @@ fn distill(cfg: Config, saved: &Config, args: &Args, dir: PathBuf, ranks: &Ranks
     say(
         ranks,
         format!(
-            "distilling {} into the student: {} x {} steps per iteration, iterations {}..{}, buffer {} samples ({:.0} MiB) a rank; environments on {} ({:?}), networks on {}; logs in {}",
+            "distilling {} into the student: {} x {} steps per iteration, iterations {}..{}, buffer {} samples ({:.0} MiB){}; environments on {} ({:?}), networks on {}; logs in {}",
             teacher_path.display(),
             envs_text(saved.bc.num_envs, ranks),
             b.steps_per_env,
@@ -246,6 +246,7 @@ fn distill(cfg: Config, saved: &Config, args: &Args, dir: PathBuf, ranks: &Ranks
             b.max_iterations,
             b.buffer_steps * b.num_envs,
             d.buffer_bytes() as f64 / (1 << 20) as f64,
+            if ranks.size() > 1 { " a rank" } else { "" },
             gpu.adapter.name,
             gpu.adapter.backend,
             if on_cpu { "the CPU (Burn flex)" } else { "the same GPU device" },

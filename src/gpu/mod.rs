@@ -93,11 +93,7 @@ impl Gpu {
             backends: wgpu::Backends::PRIMARY,
             ..wgpu::InstanceDescriptor::new_without_display_handle()
         });
-        let adapter = match ADAPTER_SLOT.get() {
-            Some(&slot) => nth_gpu(&instance, slot),
-            None => None,
-        };
-        let adapter = match adapter {
+        let adapter = match ADAPTER_SLOT.get().and_then(|&slot| nth_gpu(&instance, slot)) {
             Some(a) => a,
             None => pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
                 power_preference: wgpu::PowerPreference::HighPerformance,

@@ -127,10 +127,15 @@ impl Ranks {
         let _ = v;
     }
 
-    /// Ok where every rank's `checksum` (of its weights, `checksum`) equals rank 0's.
-    pub fn agree(&self, checksum: u64) -> Result<()> {
-        let mut all = vec![0u64; self.size()];
-        all[0] = checksum;
+    /// Ok where every rank's `checksum()` (of its weights, `checksum`) equals rank 0's; alone, Ok
+    /// without computing it.
+    pub fn agree(&self, checksum: impl FnOnce() -> u64) -> Result<()> {
+        if self.size() == 1 {
+            return Ok(());
+        }
+        let checksum = checksum();
+        #[cfg_attr(not(feature = "mpi"), allow(unused_mut))] // without MPI nothing gathers into it
+        let mut all = vec![checksum; self.size()];
         #[cfg(feature = "mpi")]
         if let Some(i) = &self.inner {
             use mpi::traits::CommunicatorCollectives;
@@ -359,7 +364,7 @@ mod tests {
         r.mean(&mut v);
         assert_eq!(v, [1.5, -2.0]);
         assert!(r.any(true) && !r.any(false));
-        assert!(r.agree(7).is_ok());
+        assert!(r.agree(|| unreachable!("one rank has none to compare with")).is_ok());
         assert_eq!(share(2048, &r).unwrap(), 2048);
     }
 }

@@ -134,6 +134,7 @@ impl Ppo {
 /// (a - mean) / (std + 1e-8) over every rank's advantages `a` (the standard deviation unbiased,
 /// torch's), from their sums: the same numbers on one rank as on the ranks that hold its parts.
 fn normalise(a: Tensor<1>, ranks: &Ranks) -> Tensor<1> {
+    // one rank: Burn's ops, as before (the recipe is chaotic: a change of rounding moves whole runs)
     if ranks.size() == 1 {
         return (a.clone() - a.clone().mean()) / (a.var(0).sqrt() + 1e-8);
     }

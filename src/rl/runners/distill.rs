@@ -7,7 +7,7 @@
 //! student, its optimizer and its buffer (a buffer.bin made for another buffer size is left, and the
 //! buffer refills).
 
-use super::{Report, agree_stop, keep, save_or_stop};
+use super::{Report, agree_stop, event_writer, keep, save_or_stop};
 use crate::config::BcConfig;
 use crate::rl::algorithms::Bc;
 use crate::rl::algorithms::bc::{Ema, dagger, hand_near_box};
@@ -18,7 +18,7 @@ use crate::rl::env::VisionEnv;
 use crate::rl::networks::Mlp;
 use crate::rl::storage::{Batch, Buffer};
 use crate::rl::tensorboard::EventWriter;
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -131,14 +131,7 @@ pub struct Distiller<E: VisionEnv> {
 impl<E: VisionEnv> Distiller<E> {
     pub fn new(env: E, bc: Bc, teacher: Mlp, log_dir: PathBuf, env_device: Device, seed: u64) -> Result<Self> {
         let buffer = Buffer::new(bc.cfg.buffer_steps * env.num_envs(), env.image_shape(), &bc.device);
-        // rank 0 alone writes the log folder
-        let writer = match bc.ranks.is_root() {
-            true => {
-                std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
-                EventWriter::create(&log_dir)?
-            }
-            false => EventWriter::none(),
-        };
+        let writer = event_writer(&log_dir, &bc.ranks)?;
         Ok(Self {
             env,
             bc,
@@ -205,7 +198,7 @@ impl<E: VisionEnv> Distiller<E> {
         let path = checkpoint::path(&self.log_dir, STUDENT, self.iteration);
         // rank 0 alone writes, once every rank's student (trained and averaged) is checked to be its
         let ranks = &self.bc.ranks;
-        ranks.agree(checksum(&self.bc.model) ^ checksum(&self.bc.policy()).rotate_left(1))?;
+        ranks.agree(|| checksum(&self.bc.model) ^ checksum(&self.bc.policy()).rotate_left(1))?;
         if !ranks.is_root() {
             return Ok(path);
         }

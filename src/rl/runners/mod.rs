@@ -7,9 +7,11 @@ pub mod on_policy;
 pub use distill::Distiller;
 pub use on_policy::Runner;
 
-use anyhow::Result;
+use crate::rl::distributed::Ranks;
+use crate::rl::tensorboard::EventWriter;
+use anyhow::{Context, Result};
 use burn::tensor::{Device, Tensor};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// A copy the environment's next step cannot overwrite (its tensors view its own buffers), made by
@@ -55,8 +57,17 @@ impl<F: FnMut(&str)> Report for F {
     }
 }
 
+/// The training's TensorBoard file in `dir` (created): rank 0's; the other ranks' write nothing.
+pub fn event_writer(dir: &Path, ranks: &Ranks) -> Result<EventWriter> {
+    if !ranks.is_root() {
+        return Ok(EventWriter::none());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    EventWriter::create(dir)
+}
+
 /// Every rank stops at the same iteration: `stop` (Ctrl-C) set on all where any rank's is.
-pub fn agree_stop(stop: &AtomicBool, ranks: &crate::rl::distributed::Ranks) {
+pub fn agree_stop(stop: &AtomicBool, ranks: &Ranks) {
     if ranks.any(stop.load(Ordering::SeqCst)) {
         stop.store(true, Ordering::SeqCst);
     }

@@ -3,7 +3,7 @@
 //! environments (Burn's CPU backend when the GPU is a software one): then observations come in and
 //! actions go out once per step, the only copies.
 
-use super::{Report, agree_stop, keep, save_or_stop};
+use super::{Report, agree_stop, event_writer, keep, save_or_stop};
 use crate::rl::algorithms::Ppo;
 use crate::rl::algorithms::ppo::UpdateStats;
 use crate::rl::checkpoint;
@@ -50,14 +50,7 @@ impl<E: VecEnv> Runner<E> {
             .find(|(g, _)| *g == "policy")
             .map(|(_, n)| *n)
             .context("the environment has no \"policy\" observations")?;
-        // rank 0 alone writes the log folder
-        let writer = match ppo.ranks.is_root() {
-            true => {
-                std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
-                EventWriter::create(&log_dir)?
-            }
-            false => EventWriter::none(),
-        };
+        let writer = event_writer(&log_dir, &ppo.ranks)?;
         Ok(Self {
             env,
             ppo,
@@ -83,7 +76,7 @@ impl<E: VecEnv> Runner<E> {
     /// Writes model_<iteration>.ckpt (rank 0, once every rank's networks are checked to be its).
     pub fn save(&self) -> Result<PathBuf> {
         let path = checkpoint::path(&self.log_dir, checkpoint::TEACHER, self.iteration);
-        self.ppo.ranks.agree(checksum(&self.ppo.model))?;
+        self.ppo.ranks.agree(|| checksum(&self.ppo.model))?;
         if self.ppo.ranks.is_root() {
             checkpoint::save(&path, &self.ppo, self.iteration, self.num_obs, self.env.num_actions())?;
         }
