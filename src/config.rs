@@ -344,7 +344,7 @@ impl Default for BcConfig {
             buffer_steps: 20,
             epochs: 2,
             mini_batches: 20,
-            max_iterations: 80,
+            max_iterations: 120,
             log_interval: 10,
             save_interval: 5,
         }

@@ -210,7 +210,7 @@ impl Conv3x3Backend for Flex {
         let (n, co) = (xs[0], gs[1]);
         let d = Dims::new(xs[1], xs[2], xs[3], stride);
         let (k, p) = d.col();
-        // Each worker sums its images' (dW, db), then the workers' sums are added.
+        // Each worker sums its images' (dW^T, db), then the workers' sums are added.
         let (dw, db) = (0..n)
             .into_par_iter()
             .fold(
@@ -218,8 +218,10 @@ impl Conv3x3Backend for Flex {
                 |(mut dw, mut db, mut col, mut scratch), i| {
                     d.im2col(&x[i * d.c * d.h * d.w..][..d.c * d.h * d.w], &mut col, &mut scratch);
                     let gi = &g[i * co * p..][..co * p];
-                    // dW (co, k) += dOut (co, p) col^T (p, k)
-                    matmul(co, k, p, &mut dw, (gi, p as isize, 1), (&col, 1, p as isize), true);
+                    // dW^T (k, co) += col (k, p) dOut^T (p, co): gemm runs this about three times
+                    // faster than dW (co, k) += dOut col^T for the 8 -> 16 layer (measured; that
+                    // layer's weight gradient was a quarter of the update).
+                    matmul(k, co, p, &mut dw, (&col, p as isize, 1), (gi, 1, p as isize), true);
                     for (b, row) in db.iter_mut().zip(gi.chunks(p)) {
                         *b += row.iter().sum::<f32>();
                     }
@@ -235,6 +237,7 @@ impl Conv3x3Backend for Flex {
                     (a, b)
                 },
             );
+        let dw: Vec<f32> = (0..co * k).map(|i| dw[(i % k) * co + i / k]).collect(); // (co, k)
         (tensor(dw, &[co, d.c, 3, 3]), tensor(db, &[co]))
     }
 
