@@ -50,6 +50,20 @@ pub trait BnReluBackend: Backend {
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 }
 
+/// BatchNorm with given statistics (its running ones, at inference), then ReLU: on Flex only, for
+/// tensors without a graph (collection and evaluation), where Burn's inference BatchNorm makes four
+/// passes over the activation and ReLU a fifth.
+#[backend_extension(Flex)]
+pub trait NormReluBackend: Backend {
+    /// max(0, (x - mean) scale + shift), x (n, c, h, w) and the others (c).
+    fn norm_relu_with(
+        x: FloatTensor<Self>,
+        mean: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        shift: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+}
+
 /// `norm.forward(x)`, whose training path computes the batch statistics as means over the
 /// contiguous pixels, then over the batch: Burn's op swaps the batch and channel axes first, which
 /// copies the whole activation (twice forward, twice backward). Without the copies a 1000-sample
@@ -69,13 +83,26 @@ pub fn batch_norm(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
     out.reshape([n, c, h, w])
 }
 
-/// A layer's BatchNorm, then ReLU. Training on the CPU backend, one fused op (bn_relu below);
-/// elsewhere Burn's ops (`batch_norm`, `relu`).
+/// A layer's BatchNorm, then ReLU. On the CPU backend one fused op: training, bn_relu below; at
+/// inference (no graph), the running statistics through `norm_relu_with`. Elsewhere Burn's ops
+/// (`batch_norm`, `relu`).
 pub fn norm_relu(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
-    if trains(norm, &x) && on_flex(&x.device()) {
+    let dev = x.device();
+    if on_flex(&dev) && trains(norm, &x) {
         let (y, mean, var) = bn_relu(x, norm.gamma.val(), norm.beta.val(), norm.epsilon as f32);
         update_running(norm, mean, var);
         return y;
+    }
+    if on_flex(&dev) && !dev.is_autodiff() {
+        let (mean, var) = (norm.running_mean.value().to_device(&dev), norm.running_var.value().to_device(&dev));
+        let scale = norm.gamma.val() / (var + norm.epsilon).sqrt();
+        let d = |t: Tensor<1>| t.into_dispatch();
+        return Tensor::from_dispatch(<Dispatch as NormReluBackend>::norm_relu_with(
+            x.into_dispatch(),
+            d(mean),
+            d(scale),
+            d(norm.beta.val()),
+        ));
     }
     relu(batch_norm(norm, x))
 }
@@ -151,6 +178,27 @@ fn lane_sums<const K: usize>(len: usize, sums: &mut [[f32; LANES]; K], g: impl F
     }
 }
 
+/// max(0, (x - mean) scale + shift) per channel, over images of `len` values (c contiguous channel
+/// maps each): the normalisation and the ReLU in one pass.
+fn apply(x: &[f32], len: usize, mean: &[f32], scale: &[f32], shift: &[f32]) -> Vec<f32> {
+    let p = len / mean.len();
+    let mut y = vec![0f32; x.len()];
+    y.par_chunks_mut(len).zip(x.par_chunks(len)).for_each(|(y, x)| {
+        for ch in 0..mean.len() {
+            let (s, t, mu) = (scale[ch], shift[ch], mean[ch]);
+            y[ch * p..][..p].iter_mut().zip(&x[ch * p..][..p]).for_each(|(y, &x)| *y = ((x - mu) * s + t).max(0.0));
+        }
+    });
+    y
+}
+
+impl NormReluBackend for Flex {
+    fn norm_relu_with(x: FlexTensor, mean: FlexTensor, scale: FlexTensor, shift: FlexTensor) -> FlexTensor {
+        let ((xs, x), (_, mean), (_, scale), (_, shift)) = (values(&x), values(&mean), values(&scale), values(&shift));
+        tensor(apply(&x, xs[1..].iter().product(), &mean, &scale, &shift), &xs)
+    }
+}
+
 impl BnReluBackend for Flex {
     fn bn_relu(x: FlexTensor, gamma: FlexTensor, beta: FlexTensor, eps: f32) -> (FlexTensor, FlexTensor, FlexTensor) {
         let ((xs, x), (_, g), (_, b)) = (values(&x), values(&gamma), values(&beta));
@@ -163,14 +211,7 @@ impl BnReluBackend for Flex {
         let mean: Vec<f32> = sums.iter().map(|s| (s[0] / m) as f32).collect();
         let var: Vec<f32> = sums.iter().map(|s| (s[1] / m - (s[0] / m).powi(2)).max(0.0) as f32).collect();
         let scale: Vec<f32> = (0..c).map(|ch| g[ch] / (var[ch] + eps).sqrt()).collect();
-        let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(c * p).zip(x.par_chunks(c * p)).for_each(|(y, x)| {
-            for ch in 0..c {
-                let (s, t, mu) = (scale[ch], b[ch], mean[ch]);
-                y[ch * p..][..p].iter_mut().zip(&x[ch * p..][..p]).for_each(|(y, &x)| *y = ((x - mu) * s + t).max(0.0));
-            }
-        });
-        (tensor(y, &xs), tensor(mean, &[c]), tensor(var, &[c]))
+        (tensor(apply(&x, c * p, &mean, &scale, &b), &xs), tensor(mean, &[c]), tensor(var, &[c]))
     }
 
     fn bn_relu_backward(
@@ -368,6 +409,24 @@ mod tests {
     #[test]
     fn batch_norm_matches_burns_forward_gradients_and_running_statistics() {
         compare_norms([5, 3, 4, 6], false, 1e-4, batch_norm, |b, x| b.forward(x));
+    }
+
+    #[test]
+    fn at_inference_the_fused_norm_and_relu_match_burns_with_the_running_statistics() {
+        let dev = Device::flex();
+        let c = 8;
+        let param = |f: fn(f32) -> f32| Tensor::<1>::from_data(TensorData::new((0..c).map(|i| f(i as f32)).collect::<Vec<_>>(), [c]), &dev);
+        let mut norm = BatchNormConfig::new(c).init(&dev);
+        norm.gamma = norm.gamma.map(|_| param(|i| 0.5 + i * 0.3));
+        norm.beta = norm.beta.map(|_| param(|i| i * 0.2 - 0.3));
+        norm.running_mean = burn::module::RunningState::new(param(|i| i * 0.1 - 0.2));
+        norm.running_var = burn::module::RunningState::new(param(|i| 0.5 + i * 0.25));
+        let x = Tensor::<4>::random([3, c, 5, 7], Distribution::Normal(0.0, 1.5), &dev);
+        assert!(on_flex(&dev) && !dev.is_autodiff(), "the inference path");
+        let (ours, burns) = (vals(norm_relu(&norm, x.clone())), vals(relu(norm.forward(x))));
+        assert!(burns.contains(&0.0) && burns.iter().any(|&v| v > 0.0), "ReLU cuts some, not all");
+        let worst = ours.iter().zip(&burns).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())).fold(0f32, f32::max);
+        assert!(worst < 1e-5, "off by {worst}");
     }
 
     #[test]
