@@ -93,6 +93,8 @@ pub fn norm_relu(norm: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
         update_running(norm, mean, var);
         return y;
     }
+    // Not `!trains`: a frozen layer on a training device needs the gradient through it, which
+    // the inference op, Flex's alone, has not.
     if on_flex(&dev) && !dev.is_autodiff() {
         let (mean, var) = (norm.running_mean.value().to_device(&dev), norm.running_var.value().to_device(&dev));
         let scale = norm.gamma.val() / (var + norm.epsilon).sqrt();
