@@ -331,6 +331,14 @@ fn train_rejects_bad_input_with_exit_2_and_overwrites_nothing() {
     assert_eq!(o.status.code(), Some(2), "a folder with checkpoints needs --resume: {}", stderr(&o));
     assert_eq!(std::fs::read(&ckpt).unwrap(), before, "the checkpoint is untouched");
     assert!(!logs.join("grasp_rl/model_2.ckpt").exists());
+
+    // --resume on a run already at its max_iterations: an error, and no new event file
+    let files = || std::fs::read_dir(logs.join("grasp_rl")).unwrap().count();
+    let before = files();
+    let o = train(&small_train_config("arch-a2", "[16]"), &logs, &["--max-iterations", "1", "--resume"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("already reached iteration 1") && stderr(&o).contains("--max-iterations above 1"), "{}", stderr(&o));
+    assert_eq!(files(), before, "nothing written");
 }
 
 #[test]

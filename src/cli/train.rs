@@ -30,7 +30,8 @@ pub struct Args {
     /// Parallel environments (default: ppo.num_envs of the config, 2048; bc: bc.num_envs, 1000).
     #[arg(short = 'B', long)]
     pub num_envs: Option<usize>,
-    /// Training iterations (default: ppo.max_iterations, 300, or bc.max_iterations, 80).
+    /// Training iterations (default: ppo.max_iterations, 300, or bc.max_iterations, 120); with
+    /// --resume, the iteration to stop at, which must lie past the newest checkpoint's.
     #[arg(long)]
     pub max_iterations: Option<usize>,
     /// Checkpoint every N iterations (default: ppo.save_interval, 100; bc: bc.save_interval, 5).
@@ -115,6 +116,22 @@ fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
             "{} already holds checkpoints (newest {}): pass --resume to continue it, or -e NAME for a new run",
             dir.display(),
             existing.last().unwrap().1.display()
+        )));
+    }
+    // A resumed run trains up to the configuration's max_iterations, which comes from this build's
+    // defaults, --config and the flags, not from the folder's config.toml: say so before anything
+    // is written, rather than start a run with no iteration left.
+    let until = match args.stage {
+        Stage::Rl => cfg.ppo.max_iterations,
+        Stage::Bc => cfg.bc.max_iterations,
+    };
+    if args.resume
+        && let Some((newest, _)) = existing.last()
+        && *newest >= until
+    {
+        return Err(InputError::msg(format!(
+            "--resume: {} already reached iteration {newest}, and max_iterations is {until}: pass --max-iterations above {newest} to train further",
+            dir.display()
         )));
     }
     if args.stage == Stage::Bc {
