@@ -23,7 +23,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::{on_flex, tensor, values};
+use super::{LANES, lane_sums, on_flex, tensor, values};
 
 /// A spatial softmax (Levine et al., 2016): for each channel of x (n, c, h, w), the expected
 /// (column, row) position, in [-1, 1], under a softmax of gain * x over the map: (n, 2c), all columns
@@ -68,16 +68,34 @@ fn coordinate(i: usize, m: usize) -> f32 {
 }
 
 /// One map's softmax weights (into p, unnormalised) and their sum, and the expected (column, row).
+/// Each pass runs in `LANES` independent lanes (or elementwise), so that it vectorises.
 fn softmax_expect(x: &[f32], gain: f32, u: &[f32], v: &[f32], p: &mut [f32]) -> (f32, f32, f32) {
-    let top = x.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(gain * x));
-    let (mut sum, mut eu, mut ev) = (0f32, 0f32, 0f32);
-    for (((p, &x), &u), &v) in p.iter_mut().zip(x).zip(u).zip(v) {
-        *p = (gain * x - top).exp();
-        sum += *p;
-        eu += *p * u;
-        ev += *p * v;
-    }
+    let (u, v, p) = (&u[..x.len()], &v[..x.len()], &mut p[..x.len()]); // one length: no checks inside
+    let mut top = [f32::NEG_INFINITY; LANES];
+    x.chunks(LANES).for_each(|x| top.iter_mut().zip(x).for_each(|(t, &x)| *t = t.max(gain * x)));
+    let top = top.into_iter().fold(f32::NEG_INFINITY, f32::max);
+    p.iter_mut().zip(x).for_each(|(p, &x)| *p = exp_nonpositive(gain * x - top));
+    let mut sums = [[0f32; LANES]; 3];
+    lane_sums(p.len(), &mut sums, |k| [p[k], p[k] * u[k], p[k] * v[k]]);
+    let [sum, eu, ev] = sums.map(|s| s.iter().sum::<f32>());
     (sum, eu / sum, ev / sum)
+}
+
+/// e^z for z <= 0 (a softmax's exponents less their maximum) in plain arithmetic, which the compiler
+/// vectorises where f32::exp is a library call per value (most of this op's time): z = k ln 2 + r
+/// with |r| <= ln 2 / 2, e^r by its Taylor polynomial to r^7 (truncation 1e-8, then a few ulp of
+/// rounding), and 2^k written into the exponent's bits. Below -87 it gives e^-87 (1.6e-38), a weight of nothing.
+#[inline(always)]
+fn exp_nonpositive(z: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: a sum with it holds the addend rounded to an integer in its low bits
+    let z = z.max(-87.0);
+    let t = z * std::f32::consts::LOG2_E + ROUND;
+    let k = t - ROUND;
+    // ln 2 in two parts (Cody and Waite): 355 / 512 has 9 bits, so k times it is exact
+    let r = z - k * (355.0 / 512.0) + k * 2.121_944_4e-4;
+    let e = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let two_k = f32::from_bits(((t.to_bits() as i32 - ROUND.to_bits() as i32 + 127) << 23) as u32);
+    e * two_k
 }
 
 /// The maps' coordinates: column, then row, of every position (h w each).
@@ -120,13 +138,13 @@ impl KeypointsBackend for Flex {
                         let (x, dx) = (&x[ch * p..][..p], &mut dx[ch * p..][..p]);
                         let (sum, eu, ev) = softmax_expect(x, g[ch], &u, &v, &mut q);
                         let (du, dv) = (d[ch] / sum, d[c + ch] / sum);
-                        let mut dg = 0f32;
-                        for ((((dx, &x), &q), &u), &v) in dx.iter_mut().zip(x).zip(&q).zip(&u).zip(&v) {
-                            let dz = q * (du * (u - eu) + dv * (v - ev));
-                            *dx = g[ch] * dz;
-                            dg += x * dz;
-                        }
-                        dgain[ch] += dg as f64;
+                        // dz into q, then dx and dgain from it: each pass vectorises
+                        q.iter_mut().zip(&u).zip(&v).for_each(|((q, &u), &v)| *q *= du * (u - eu) + dv * (v - ev));
+                        let (gain, dz) = (g[ch], &q[..p]);
+                        dx.iter_mut().zip(dz).for_each(|(dx, &dz)| *dx = gain * dz);
+                        let mut dg = [[0f32; LANES]; 1];
+                        lane_sums(p, &mut dg, |k| [x[k] * dz[k]]);
+                        dgain[ch] += dg[0].iter().map(|&s| s as f64).sum::<f64>();
                     }
                     (dgain, q)
                 },
@@ -196,6 +214,20 @@ mod tests {
     use super::*;
     use crate::ops::vals;
     use burn::tensor::{Device, Distribution};
+
+    #[test]
+    fn the_softmax_exponential_matches_f64s_over_its_range() {
+        // every 1/1000 from -90 to 0, and the ends themselves
+        let worst = (0..=90_000)
+            .map(|i| -(i as f32) / 1000.0)
+            .chain([-0.0, -f32::MIN_POSITIVE, -87.0])
+            .filter(|&z| z >= -87.0)
+            .map(|z| ((exp_nonpositive(z) as f64 - (z as f64).exp()) / (z as f64).exp()).abs())
+            .fold(0f64, f64::max);
+        assert!(worst < 4e-7, "relative error {worst}: a few ulp");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-200.0) > 0.0 && exp_nonpositive(-200.0) < 2e-38, "clamped at e^-87");
+    }
 
     #[test]
     fn fused_keypoints_match_burns_ops_and_their_gradients() {

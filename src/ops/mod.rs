@@ -35,6 +35,29 @@ fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
     FlexTensor::new(burn::tensor::Bytes::from_elems(v), Layout::contiguous(Shape::from(shape.to_vec())), DType::F32)
 }
 
+/// Lanes of the per-slice sums: independent f32 accumulators, so that the loops vectorise.
+const LANES: usize = 8;
+
+/// Adds g(k) for k in 0..len into lane k % LANES of each of the K sums.
+#[inline(always)]
+fn lane_sums<const K: usize>(len: usize, sums: &mut [[f32; LANES]; K], g: impl Fn(usize) -> [f32; K]) {
+    let whole = len / LANES * LANES;
+    for base in (0..whole).step_by(LANES) {
+        for l in 0..LANES {
+            let v = g(base + l);
+            for k in 0..K {
+                sums[k][l] += v[k];
+            }
+        }
+    }
+    for j in whole..len {
+        let v = g(j);
+        for k in 0..K {
+            sums[k][0] += v[k];
+        }
+    }
+}
+
 /// dst (m, n) = a (m, k) b (k, n) [+ dst], every matrix given by its row and column strides.
 #[allow(clippy::too_many_arguments)]
 fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], a: (&[f32], isize, isize), b: (&[f32], isize, isize), accumulate: bool) {

@@ -26,7 +26,7 @@ use burn::tensor::Tensor;
 use burn::tensor::activation::relu;
 use rayon::prelude::*;
 
-use super::{on_flex, tensor, values};
+use super::{LANES, lane_sums, on_flex, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait BnReluBackend: Backend {
@@ -132,9 +132,6 @@ pub fn bn_relu(x: Tensor<4>, gamma: Tensor<1>, beta: Tensor<1>, eps: f32) -> (Te
     (Tensor::from_dispatch(y), Tensor::from_dispatch(mean), Tensor::from_dispatch(var))
 }
 
-/// Lanes of the per-slice sums: independent f32 accumulators, so that the loops vectorise.
-const LANES: usize = 8;
-
 /// Per-channel sums of `f` over every image's (channel) slice, in f64 across slices: `f(ch, i,
 /// sums)` adds slice (image i, channel ch) into `LANES`-wide f32 partial sums.
 fn channel_sums<const K: usize>(n: usize, c: usize, f: impl Fn(usize, usize, &mut [[f32; LANES]; K]) + Sync) -> Vec<[f64; K]> {
@@ -158,26 +155,6 @@ fn channel_sums<const K: usize>(n: usize, c: usize, f: impl Fn(usize, usize, &mu
                 a
             },
         )
-}
-
-/// Adds g(k) for k in 0..len into lane k % LANES of each of the K sums.
-#[inline(always)]
-fn lane_sums<const K: usize>(len: usize, sums: &mut [[f32; LANES]; K], g: impl Fn(usize) -> [f32; K]) {
-    let whole = len / LANES * LANES;
-    for base in (0..whole).step_by(LANES) {
-        for l in 0..LANES {
-            let v = g(base + l);
-            for k in 0..K {
-                sums[k][l] += v[k];
-            }
-        }
-    }
-    for j in whole..len {
-        let v = g(j);
-        for k in 0..K {
-            sums[k][0] += v[k];
-        }
-    }
 }
 
 /// max(0, (x - mean) scale + shift) per channel, over images of `len` values (c contiguous channel
