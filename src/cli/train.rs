@@ -110,29 +110,27 @@ fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
     if ranks.size() > 1 {
         crate::gpu::use_slot(ranks.local_rank()); // one GPU each where the machine has several
     }
-    let existing = checkpoint::list(&dir, args.stage.checkpoints());
-    if !existing.is_empty() && !args.resume {
-        return Err(InputError::msg(format!(
-            "{} already holds checkpoints (newest {}): pass --resume to continue it, or -e NAME for a new run",
-            dir.display(),
-            existing.last().unwrap().1.display()
-        )));
-    }
-    // A resumed run trains up to the configuration's max_iterations, which comes from this build's
-    // defaults, --config and the flags, not from the folder's config.toml: say so before anything
-    // is written, rather than start a run with no iteration left.
-    let until = match args.stage {
-        Stage::Rl => cfg.ppo.max_iterations,
-        Stage::Bc => cfg.bc.max_iterations,
-    };
-    if args.resume
-        && let Some((newest, _)) = existing.last()
-        && *newest >= until
-    {
-        return Err(InputError::msg(format!(
-            "--resume: {} already reached iteration {newest}, and max_iterations is {until}: pass --max-iterations above {newest} to train further",
-            dir.display()
-        )));
+    if let Some((newest, path)) = checkpoint::list(&dir, args.stage.checkpoints()).pop() {
+        if !args.resume {
+            return Err(InputError::msg(format!(
+                "{} already holds checkpoints (newest {}): pass --resume to continue it, or -e NAME for a new run",
+                dir.display(),
+                path.display()
+            )));
+        }
+        // A resumed run trains up to the configuration's max_iterations, which comes from this
+        // build's defaults, --config and the flags, not from the folder's config.toml: say so
+        // before anything is written, rather than start a run with no iteration left.
+        let until = match args.stage {
+            Stage::Rl => cfg.ppo.max_iterations,
+            Stage::Bc => cfg.bc.max_iterations,
+        };
+        if newest >= until {
+            return Err(InputError::msg(format!(
+                "--resume: {} already reached iteration {newest}, and max_iterations is {until}: pass --max-iterations above {newest} to train further",
+                dir.display()
+            )));
+        }
     }
     if args.stage == Stage::Bc {
         return distill(cfg, &saved, args, dir, ranks);

@@ -217,11 +217,10 @@ mod tests {
 
     #[test]
     fn the_softmax_exponential_matches_f64s_over_its_range() {
-        // every 1/1000 from -90 to 0, and the ends themselves
-        let worst = (0..=90_000)
+        // every 1/1000 from -87 to -0, and the smallest magnitude
+        let worst = (0..=87_000)
             .map(|i| -(i as f32) / 1000.0)
-            .chain([-0.0, -f32::MIN_POSITIVE, -87.0])
-            .filter(|&z| z >= -87.0)
+            .chain([-f32::MIN_POSITIVE])
             .map(|z| ((exp_nonpositive(z) as f64 - (z as f64).exp()) / (z as f64).exp()).abs())
             .fold(0f64, f64::max);
         assert!(worst < 4e-7, "relative error {worst}: a few ulp");
