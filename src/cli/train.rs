@@ -136,7 +136,8 @@ fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
         return distill(cfg, &saved, args, dir, ranks);
     }
 
-    let env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
+    let mut env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
+    env.observe_box_off_by(cfg.ppo.box_obs_error);
     let gpu = env.sim.gpu;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
     nn.seed(cfg.task.seed as u64);
