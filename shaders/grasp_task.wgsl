@@ -11,14 +11,14 @@
 // |---------|------------|---------------|--------------------------------------------------|----------|
 // | 0       | dims       | Dims          | n_env, n_body, nq, nv                            |          |
 // | 1       | bodies     | (n_body) Body | the model                                        |          |
-// | 2       | opt        | TaskOpt       | mode, reset ranges, reward, knock, obs error, seed |          |
+// | 2       | opt        | TaskOpt       | mode, reset ranges, reward and knock numbers, seed |          |
 // | 3       | home       | (nq)          | joint positions at reset                         | rad, m   |
 // | 4       | qpos       | (n_env, nq)   | joint positions (in, out at reset)               | rad, m   |
 // | 5       | qvel       | (n_env, nv)   | joint velocities (in, out at reset)              | rad/s    |
 // | 6       | ctrl       | (n_env, nv)   | PD targets (out at reset: home)                  | rad, m   |
 // | 7       | box_pose   | (n_env, 7)    | box centre + orientation (in, out at reset)      | m, wxyz  |
 // | 8       | episode    | (n_env) Episode | steps, resets so far, reward sum               |          |
-// | 9       | obs        | (n_env, 14)   | finger - box pos, finger quat, box pos, box quat (box: + obs_offset) | m, wxyz  |
+// | 9       | obs        | (n_env, 14)   | finger - box pos, finger quat, box pos, box quat | m, wxyz  |
 // | 10      | reward     | (n_env)       | this step's reward                               |          |
 // | 11      | done       | (n_env)       | 1 if the episode ended this step                 |          |
 // | 12      | time_out   | (n_env)       | 1 if it ended by the time limit                  |          |
@@ -172,24 +172,10 @@ fn advance(env: u32, f: Fingers) -> bool {
     return reset;
 }
 
-// Where the observation shows the box of environment env, after `resets` resets, relative to where
-// it is: opt.obs_error times a uniform draw, in a uniform direction of the table's plane (PPO's
-// tolerance to a student's estimate, ppo.box_obs_error; 0 elsewhere).
-fn obs_offset(env: u32, resets: u32) -> vec3<f32> {
-    if opt.obs_error <= 0.0 {
-        return vec3<f32>(0.0);
-    }
-    let c = (max(resets, 1u) - 1u) * 2u;
-    let r = opt.obs_error * rand01(opt.seed ^ OBS_ERROR_SALT, env, c);
-    let a = 6.2831855 * rand01(opt.seed ^ OBS_ERROR_SALT, env, c + 1u);
-    return vec3<f32>(r * cos(a), r * sin(a), 0.0);
-}
-
-// The privileged observation of environment env, with the fingers f and the box at its box_pose
-// (moved by obs_offset).
+// The privileged observation of environment env, with the fingers f and the box at its box_pose.
 fn observe(env: u32, f: Fingers) {
     let b = env * 7u;
-    let bp = vec3<f32>(box_pose[b], box_pose[b + 1u], box_pose[b + 2u]) + obs_offset(env, episode[env].resets);
+    let bp = vec3<f32>(box_pose[b], box_pose[b + 1u], box_pose[b + 2u]);
     let bq = vec4<f32>(box_pose[b + 3u], box_pose[b + 4u], box_pose[b + 5u], box_pose[b + 6u]);
     let fp = f.mid;
     let fq = f.quat;

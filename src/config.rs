@@ -167,10 +167,6 @@ pub struct PpoConfig {
     pub mini_batches: usize,
     /// Checkpoint every this many iterations (and at the end).
     pub save_interval: usize,
-    /// Above 0: in training, the observations show each box off by up to this (m) in the table's
-    /// plane, one offset an episode (a uniform distance and direction), so that the teacher learns
-    /// an approach that tolerates a student's estimate. Not in the reference; 0: the true box.
-    pub box_obs_error: f32,
 }
 
 impl Default for PpoConfig {
@@ -196,7 +192,6 @@ impl Default for PpoConfig {
             epochs: 5,
             mini_batches: 4,
             save_interval: 100,
-            box_obs_error: 0.0,
         }
     }
 }
@@ -589,9 +584,6 @@ impl Config {
                 p.num_envs * p.steps_per_env,
                 p.mini_batches
             );
-        }
-        if p.box_obs_error < 0.0 {
-            bail!("ppo.box_obs_error must be >= 0 (m), got {}", p.box_obs_error);
         }
         if p.schedule != "adaptive" && p.schedule != "fixed" {
             bail!("ppo.schedule must be \"adaptive\" or \"fixed\", not {:?}", p.schedule);

@@ -49,14 +49,6 @@ fn task_stage_matches_cpu_twin_with_knocks() {
     twin_matches(&env(1024, 3));
 }
 
-/// The same with the observed box off by up to 3 cm (ppo.box_obs_error).
-#[test]
-fn task_stage_matches_cpu_twin_with_the_observed_box_off() {
-    let mut e = env(1024, 3);
-    e.observe_box_off_by(0.03);
-    twin_matches(&e);
-}
-
 fn twin_matches(e: &GraspEnv) {
     let n = e.state.n_env;
     e.reset_all(false);
@@ -258,58 +250,6 @@ fn a_knocked_box_ends_the_episode_without_a_time_out() {
 fn actions(n: usize, rng: &mut Rng, e: &GraspEnv) -> Tensor<2> {
     let a: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
     Tensor::from_data(TensorData::new(a, [n, 6]), &e.sim.gpu.device)
-}
-
-/// ppo.box_obs_error: the same steps with and without the offset differ in the observed box alone,
-/// by one offset per episode, in the table's plane, of length uniform in [0, 3 cm]; a reset draws
-/// a new one.
-#[test]
-fn the_observed_box_is_off_by_one_offset_an_episode_within_box_obs_error() {
-    let (n, m) = (512, 0.03);
-    let (mut a, mut b) = (env(n, 4), env(n, 4));
-    b.observe_box_off_by(m);
-    let mut rng = Rng(3);
-    // what b observes minus what a does, per environment: finger - box (3), box (3)
-    let offsets = |a: &GraspEnv, b: &GraspEnv| {
-        let (oa, ob) = (read(a, &a.obs), read(b, &b.obs));
-        (0..n)
-            .map(|i| {
-                let (pa, pb) = (&oa[i * N_OBS..][..N_OBS], &ob[i * N_OBS..][..N_OBS]);
-                assert_eq!(pa[3..7], pb[3..7], "env {i}: the fingers' orientation is the robot's");
-                assert_eq!(pa[10..], pb[10..], "env {i}: the box's orientation is the truth");
-                let d: [f32; 3] = std::array::from_fn(|k| pb[7 + k] - pa[7 + k]);
-                for k in 0..3 {
-                    assert!((pb[k] - pa[k] + d[k]).abs() < 1e-6, "env {i}: finger - box follows the observed box");
-                }
-                assert_eq!(d[2], 0.0, "env {i}: the offset lies in the table's plane");
-                [d[0], d[1]]
-            })
-            .collect::<Vec<_>>()
-    };
-    a.reset(false).unwrap();
-    b.reset(false).unwrap();
-    let first = offsets(&a, &b);
-    for _ in 0..3 {
-        let act = actions(n, &mut rng, &a);
-        assert_eq!(a.step(act.clone()).unwrap().done.sum().into_scalar::<f32>(), 0.0, "no episode ends in 3 steps");
-        b.step(act).unwrap();
-        let now = offsets(&a, &b);
-        assert!(first.iter().zip(&now).all(|(p, q)| (p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6), "one offset an episode");
-    }
-    let len = |d: &[f32; 2]| d[0].hypot(d[1]);
-    assert!(first.iter().all(|d| len(d) <= m + 1e-6), "every offset within {m} m");
-    // a uniform length: mean m / 2, a quarter of them under m / 4; a uniform direction: mean near 0
-    let mean = first.iter().map(len).sum::<f32>() / n as f32;
-    let short = first.iter().filter(|d| len(d) < m / 4.0).count();
-    let (mx, my) = (first.iter().map(|d| d[0]).sum::<f32>() / n as f32, first.iter().map(|d| d[1]).sum::<f32>() / n as f32);
-    assert!((mean - m / 2.0).abs() < 0.002, "mean offset {mean}");
-    assert!((short as f32 - n as f32 / 4.0).abs() < 50.0, "{short} of {n} under m / 4");
-    assert!(mx.hypot(my) < 0.003, "mean direction ({mx}, {my})");
-    // a reset draws new boxes and new offsets
-    a.reset(false).unwrap();
-    b.reset(false).unwrap();
-    let again = offsets(&a, &b);
-    assert!(first.iter().zip(&again).filter(|(p, q)| p != q).count() > n * 9 / 10, "new offsets at reset");
 }
 
 #[test]

@@ -6,7 +6,6 @@ const MODE_RESET: u32 = 1u;        // reset every environment, episode counters 
 const MODE_RESET_SPREAD: u32 = 2u; // reset every environment, counters at random lengths in [0, max_len)
 const N_OBS: u32 = 14u;
 const DRAWS_PER_RESET: u32 = 4u;   // x, y, yaw, initial length
-const OBS_ERROR_SALT: u32 = 0x6f627365u; // the seed of the observed box's offset: a stream apart
 
 struct TaskOpt {
     box_lo: vec4<f32>,   // reset ranges, lower: box x, y, z (m), yaw (rad)
@@ -22,7 +21,7 @@ struct TaskOpt {
     tip_offset: f32,     // gripper frame: finger midpoint lowered by this (m, world z)
     knock_m: f32,        // > 0: the episode ends where the box moved this far (m) in the table's plane
     knock_cos: f32,      // ... or its axes turned out of the vertical by more than acos(knock_cos)
-    obs_error: f32,      // > 0: the observed box is off by up to this (m) in the table's plane, one offset an episode
+    pad0: u32,
 }
 
 struct Episode {

@@ -136,8 +136,7 @@ fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
         return distill(cfg, &saved, args, dir, ranks);
     }
 
-    let mut env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
-    env.observe_box_off_by(cfg.ppo.box_obs_error);
+    let env = GraspEnv::new(&cfg, cfg.ppo.num_envs)?;
     let gpu = env.sim.gpu;
     let (nn, on_cpu) = args.nn_device.pick(gpu);
     nn.seed(cfg.task.seed as u64);

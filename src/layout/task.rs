@@ -8,8 +8,6 @@ pub const MODE_RESET: u32 = 1;
 pub const MODE_RESET_SPREAD: u32 = 2;
 pub const N_OBS: usize = 14;
 pub const DRAWS_PER_RESET: u32 = 4;
-/// Salts the seed of the observed box's offset (`obs_error`), a stream apart from the placements.
-pub const OBS_ERROR_SALT: u32 = 0x6f62_7365;
 
 /// Mirrors WGSL `TaskOpt`.
 #[repr(C)]
@@ -28,7 +26,7 @@ pub struct TaskOpt {
     pub tip_offset: f32,
     pub knock_m: f32,
     pub knock_cos: f32,
-    pub obs_error: f32,
+    pub pad0: u32,
 }
 
 /// Mirrors WGSL `Episode`.
@@ -48,7 +46,7 @@ mod tests {
         assert_wgsl_layout!(
             super::TaskOpt,
             "TaskOpt",
-            [box_lo, box_hi, seed, max_len, mode, left, right, dt, reward_scale, keypoint, tip_offset, knock_m, knock_cos, obs_error]
+            [box_lo, box_hi, seed, max_len, mode, left, right, dt, reward_scale, keypoint, tip_offset, knock_m, knock_cos, pad0]
         );
         assert_wgsl_layout!(super::Episode, "Episode", [len, resets, sum, pad0]);
     }

@@ -16,7 +16,7 @@
 //! | nonfinite | (1) u32      | environments reset for non-finite state, in total     |         |
 
 use crate::config::Config;
-use crate::gpu::{Generated, Gpu};
+use crate::gpu::Generated;
 use crate::layout::task::{Episode, MODE_RESET, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
 use crate::model::Model;
 use crate::rl::env::{Observations, Step, VecEnv};
@@ -68,13 +68,13 @@ impl GraspEnv {
             tip_offset: t.tip_offset,
             knock_m: if t.box_free { t.knock_m } else { 0.0 },
             knock_cos: t.knock_deg.to_radians().cos(),
-            obs_error: 0.0,
+            pad0: 0,
         };
         let gpu = sim.gpu;
         let zeros = |len: usize| gpu.upload(&vec![0f32; len]);
         let state = sim.state(n_env)?;
         Ok(Self {
-            opts: upload_opts(gpu, &opt),
+            opts: [MODE_STEP, MODE_RESET, MODE_RESET_SPREAD].map(|mode| gpu.upload(&[TaskOpt { mode, ..opt }])),
             shader: shader(m),
             home: gpu.upload(&cfg.control.default_qpos),
             episode: gpu.upload(&vec![Episode::default(); n_env]),
@@ -90,13 +90,6 @@ impl GraspEnv {
             state,
             sim,
         })
-    }
-
-    /// From now on the observations show each box off by up to `m` (m), one offset an episode
-    /// (ppo.box_obs_error: PPO's training only; the student's labels and evaluation see the truth).
-    pub fn observe_box_off_by(&mut self, m: f32) {
-        self.opt.obs_error = m;
-        self.opts = upload_opts(self.sim.gpu, &self.opt);
     }
 
     /// The task stage alone (grasp_task.wgsl) in `mode` (MODE_STEP after physics, or a reset).
@@ -151,11 +144,6 @@ impl GraspEnv {
     fn flat(&self, h: &Handle) -> Tensor<1> {
         self.sim.gpu.tensor(h, [self.state.n_env])
     }
-}
-
-/// TaskOpt for each mode, in the order of GraspEnv::opts.
-fn upload_opts(gpu: &Gpu, opt: &TaskOpt) -> [Handle; 3] {
-    [MODE_STEP, MODE_RESET, MODE_RESET_SPREAD].map(|mode| gpu.upload(&[TaskOpt { mode, ..*opt }]))
 }
 
 /// The teacher's observations (n, 14) of the same state with the box at `box_pose` (n, 7): the

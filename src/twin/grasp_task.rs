@@ -4,7 +4,7 @@ use super::math::{V3, add, quat_axis_angle, quat_mul, quat_rotate, scale, sub};
 use super::rng::rand01;
 use super::tree::Tree;
 use crate::layout::model::Body;
-use crate::layout::task::{DRAWS_PER_RESET, Episode, MODE_RESET_SPREAD, MODE_STEP, N_OBS, OBS_ERROR_SALT, TaskOpt};
+use crate::layout::task::{DRAWS_PER_RESET, Episode, MODE_RESET_SPREAD, MODE_STEP, N_OBS, TaskOpt};
 
 /// The task's per-environment buffers, laid out as on the GPU.
 pub struct Buffers<'a> {
@@ -63,18 +63,6 @@ fn knocked(opt: &TaskOpt, env: u32, resets: u32, bp: V3, bq: [f32; 4]) -> bool {
     (dx * dx + dy * dy).sqrt() > opt.knock_m || up[2].abs() < opt.knock_cos
 }
 
-/// Where the observation shows the box after `resets` resets, relative to where it is (as the
-/// shader's `obs_offset`).
-fn obs_offset(opt: &TaskOpt, env: u32, resets: u32) -> V3 {
-    if opt.obs_error <= 0.0 {
-        return [0.0; 3];
-    }
-    let c = (resets.max(1) - 1) * 2;
-    let r = opt.obs_error * rand01(opt.seed ^ OBS_ERROR_SALT, env, c);
-    let a = std::f32::consts::TAU * rand01(opt.seed ^ OBS_ERROR_SALT, env, c + 1);
-    [r * a.cos(), r * a.sin(), 0.0]
-}
-
 pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Buffers) {
     let nv = nq;
     let mut t = Tree::new(bodies, nq);
@@ -130,7 +118,6 @@ pub fn grasp_task(bodies: &[Body], nq: usize, opt: &TaskOpt, home: &[f32], b: Bu
         let (l, rr) = (opt.left as usize, opt.right as usize);
         let fp = scale(add(t.xp[l], t.xp[rr]), 0.5);
         let fq = t.xr[l];
-        let bp = add(bp, obs_offset(opt, env as u32, ep.resets));
         let v = [fp[0] - bp[0], fp[1] - bp[1], fp[2] - bp[2], fq[0], fq[1], fq[2], fq[3], bp[0], bp[1], bp[2], bq[0], bq[1], bq[2], bq[3]];
         b.obs[env * N_OBS..][..N_OBS].copy_from_slice(&v);
     }
