@@ -298,9 +298,6 @@ pub struct BcConfig {
     pub pose_scaled: bool,
     /// Adam's learning rate and the global grad-norm clip (applied before the step).
     pub learning_rate: f64,
-    /// The learning rate falls along a half cosine from learning_rate at the first iteration to this
-    /// at max_iterations (`learning_rate_at`); equal to learning_rate: constant, the reference's.
-    pub final_learning_rate: f64,
     pub max_grad_norm: f32,
     /// Loss = MSE(action) + pose_weight x (the pose losses); 1 is the reference's sum.
     pub pose_weight: f32,
@@ -339,7 +336,6 @@ impl Default for BcConfig {
             stereo_pose: false,
             pose_scaled: false,
             learning_rate: 1e-3,
-            final_learning_rate: 1e-4,
             max_grad_norm: 1.0,
             pose_weight: 1.0,
             dagger_threshold: 1.0,
@@ -348,19 +344,10 @@ impl Default for BcConfig {
             buffer_steps: 20,
             epochs: 2,
             mini_batches: 20,
-            max_iterations: 100,
+            max_iterations: 120,
             log_interval: 10,
             save_interval: 5,
         }
-    }
-}
-
-impl BcConfig {
-    /// The learning rate of the updates of iteration `iteration` (from 0): learning_rate at 0,
-    /// final_learning_rate at max_iterations, along a half cosine; past it, final_learning_rate.
-    pub fn learning_rate_at(&self, iteration: usize) -> f64 {
-        let t = (iteration as f64 / self.max_iterations as f64).min(1.0);
-        self.final_learning_rate + (self.learning_rate - self.final_learning_rate) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
     }
 }
 
@@ -645,12 +632,11 @@ impl Config {
         if !((0.0..1.0).contains(&b.dropout)
             && b.learning_rate > 0.0
             && b.learning_rate.is_finite()
-            && b.final_learning_rate > 0.0
             && b.max_grad_norm > 0.0
             && b.dagger_threshold >= 0.0
             && (0.0..1.0).contains(&b.ema_decay))
         {
-            bail!("bc: dropout and ema_decay must be in [0, 1), learning_rate, final_learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
+            bail!("bc: dropout and ema_decay must be in [0, 1), learning_rate and max_grad_norm > 0, dagger_threshold >= 0");
         }
         if !(b.pose_weight.is_finite() && b.pose_weight >= 0.0) {
             bail!("bc.pose_weight must be finite and >= 0, got {}", b.pose_weight);
@@ -716,20 +702,6 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The half cosine by hand: (1 + cos(pi t)) / 2 is 1, 1/2 and 0 at t = 0, 1/2, 1, and
-    /// (2 + sqrt 2) / 4 at t = 1/4.
-    #[test]
-    fn the_students_learning_rate_falls_along_a_half_cosine_to_its_final_value() {
-        let b = BcConfig { learning_rate: 1e-3, final_learning_rate: 1e-4, max_iterations: 100, ..BcConfig::default() };
-        let want = [(0, 1e-3), (25, 1e-4 + 9e-4 * (2.0 + 2f64.sqrt()) / 4.0), (50, 5.5e-4), (100, 1e-4), (130, 1e-4)];
-        for (it, lr) in want {
-            assert!((b.learning_rate_at(it) - lr).abs() < 1e-12, "iteration {it}: {} against {lr}", b.learning_rate_at(it));
-        }
-        assert!((1..100).all(|k| b.learning_rate_at(k) < b.learning_rate_at(k - 1)), "it falls at every iteration");
-        let constant = BcConfig { final_learning_rate: 1e-3, ..b };
-        assert!((0..120).all(|k| constant.learning_rate_at(k) == 1e-3), "the reference's: constant");
-    }
 
     #[test]
     fn default_file_equals_built_in_defaults() {

@@ -138,8 +138,6 @@ pub struct Bc {
     /// On the autodiff variant of `device`: the weights Adam trains.
     pub model: Student,
     pub opt: ModuleOptimizer,
-    /// The current step size: cfg.learning_rate until the runner sets the schedule's.
-    pub learning_rate: f64,
     pub ema: Option<Ema>,
     pub device: Device,
     /// Wait for the device after the forward pass and time it (`bench bc`; costs a sync).
@@ -159,7 +157,6 @@ impl Bc {
             pose_scale: PoseScale::new(cfg),
             model,
             opt: adam().init(),
-            learning_rate: b.learning_rate,
             ema,
             device: device.clone(),
             profile: false,
@@ -178,7 +175,6 @@ impl Bc {
 
     /// One Adam step on a mini-batch (tensors on `device`): loss = MSE(action, teacher's) + pose_weight
     /// x the pose loss of each estimate, the gradients clipped to `max_grad_norm` before the step.
-    /// Adam's step size is `learning_rate` (the runner sets it from the schedule each iteration).
     pub fn update(&mut self, images: Tensor<4>, hand: Tensor<2>, box_pose: Tensor<2>, teacher: Tensor<2>) -> anyhow::Result<BcStats> {
         let t0 = std::time::Instant::now();
         let (action_loss, pose) = self.losses(images, hand, box_pose, teacher);
@@ -192,7 +188,7 @@ impl Bc {
         };
         let grads = self.ranks.mean_gradients(&self.model, GradientsParams::from_grads(loss.backward(), &self.model));
         let grads = clip_grad_norm(&self.model, grads, self.cfg.max_grad_norm);
-        self.model = self.opt.step(self.learning_rate, self.model.clone(), grads);
+        self.model = self.opt.step(self.cfg.learning_rate, self.model.clone(), grads);
         if self.ranks.size() > 1 {
             // Each rank's BatchNorm saw its own batch: their running statistics averaged keep the
             // ranks' students the same (valid() first folds the forward's update into them).

@@ -277,7 +277,6 @@ impl<E: VisionEnv> Distiller<E> {
             let collection = t0.elapsed().as_secs_f64();
 
             let t1 = Instant::now();
-            self.bc.learning_rate = cfg.learning_rate_at(self.iteration);
             let filled = self.buffer.len();
             let batch = filled / cfg.mini_batches;
             let (mut action_loss, mut pose_loss) = (0.0, 0.0);
@@ -321,7 +320,7 @@ impl<E: VisionEnv> Distiller<E> {
                 }
                 t.scalar("Train/near_box_fraction", it, w.near_steps / w.steps)?;
                 t.scalar("Loss/total", it, action_loss + cfg.pose_weight * pose_loss)?;
-                t.scalar("Loss/learning_rate", it, self.bc.learning_rate as f32)?;
+                t.scalar("Loss/learning_rate", it, cfg.learning_rate as f32)?;
                 t.scalar("Buffer/size", it, filled as f32)?;
                 t.scalar("Perf/collection_time", it, collection as f32)?;
                 t.scalar("Perf/update_time", it, update as f32)?;
