@@ -27,7 +27,7 @@ use burn::nn::conv::Conv2d;
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
-use super::{LANES, lane_sums, matmul, on_flex, tensor, values};
+use super::{lane_sum, matmul, on_flex, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait Conv3x3Backend: Backend {
@@ -223,9 +223,7 @@ impl Conv3x3Backend for Flex {
                     // layer's weight gradient was a quarter of the update).
                     matmul(k, co, p, &mut dw, (&col, p as isize, 1), (gi, 1, p as isize), true);
                     for (b, row) in db.iter_mut().zip(gi.chunks(p)) {
-                        let mut sum = [[0f32; LANES]; 1];
-                        lane_sums(row.len(), &mut sum, |j| [row[j]]);
-                        *b += sum[0].iter().sum::<f32>();
+                        *b += lane_sum(row.len(), |j| row[j]).iter().sum::<f32>();
                     }
                     (dw, db, col, scratch)
                 },

@@ -23,7 +23,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::{LANES, lane_sums, on_flex, tensor, values};
+use super::{LANES, lane_sum, lane_sums, on_flex, tensor, values};
 
 /// A spatial softmax (Levine et al., 2016): for each channel of x (n, c, h, w), the expected
 /// (column, row) position, in [-1, 1], under a softmax of gain * x over the map: (n, 2c), all columns
@@ -142,9 +142,7 @@ impl KeypointsBackend for Flex {
                         q.iter_mut().zip(&u).zip(&v).for_each(|((q, &u), &v)| *q *= du * (u - eu) + dv * (v - ev));
                         let (gain, dz) = (g[ch], &q[..p]);
                         dx.iter_mut().zip(dz).for_each(|(dx, &dz)| *dx = gain * dz);
-                        let mut dg = [[0f32; LANES]; 1];
-                        lane_sums(p, &mut dg, |k| [x[k] * dz[k]]);
-                        dgain[ch] += dg[0].iter().map(|&s| s as f64).sum::<f64>();
+                        dgain[ch] += lane_sum(p, |k| x[k] * dz[k]).iter().map(|&s| s as f64).sum::<f64>();
                     }
                     (dgain, q)
                 },

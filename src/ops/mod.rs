@@ -58,6 +58,15 @@ fn lane_sums<const K: usize>(len: usize, sums: &mut [[f32; LANES]; K], g: impl F
     }
 }
 
+/// One sum of g(k) for k in 0..len, in `LANES` lanes (lane_sums' one-value case): the caller adds
+/// the lanes up, in f32 or f64.
+#[inline(always)]
+fn lane_sum(len: usize, g: impl Fn(usize) -> f32) -> [f32; LANES] {
+    let mut sum = [[0f32; LANES]; 1];
+    lane_sums(len, &mut sum, |k| [g(k)]);
+    sum[0]
+}
+
 /// dst (m, n) = a (m, k) b (k, n) [+ dst], every matrix given by its row and column strides.
 #[allow(clippy::too_many_arguments)]
 fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], a: (&[f32], isize, isize), b: (&[f32], isize, isize), accumulate: bool) {
