@@ -302,6 +302,14 @@ fn train_resume_continues_from_the_saved_iteration_and_learning_rate() {
     let lines: Vec<&str> = out.lines().filter(|l| l.contains(" | ")).collect();
     assert!(lines.len() == 1 && lines[0].starts_with("3/3 | ") && lines[0].ends_with(" ETA 00:00:00"), "{out}");
     assert!(dir.join("model_3.ckpt").exists());
+
+    // without --config, the run goes on with the configuration saved in its folder (the build's
+    // defaults would give the actor another architecture than the checkpoint's, and fail)
+    let o = bin().args(["train", "--stage", "rl", "--max-iterations", "4", "--resume", "--logs"]).arg(&logs).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("the configuration of") && err.contains("model_3.ckpt (iteration 3"), "{err}");
+    assert!(dir.join("model_4.ckpt").exists());
 }
 
 #[test]

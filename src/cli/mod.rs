@@ -79,7 +79,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Trace(args) => trace::run(&cfg, args),
         Command::Bench(args) => bench::run(&cfg, args),
         Command::Render(args) => render::run(&cfg, args),
-        Command::Train(args) => train::run(&cfg, args),
+        Command::Train(args) => train::run(&cfg, cli.config.is_some(), args),
         Command::Eval(args) => eval::run(&cfg, args),
         Command::Export(args) => export::run(&cfg, args),
         Command::Soak(args) => soak::run(&cfg, args),

@@ -47,7 +47,8 @@ pub struct Args {
     /// Experiment name: logs go to logs/<NAME>_<stage> (default: ppo.experiment, "grasp").
     #[arg(short = 'e', long)]
     pub exp_name: Option<String>,
-    /// Continue from the newest checkpoint in the log folder.
+    /// Continue from the newest checkpoint in the log folder, with the configuration saved there
+    /// (its config.toml; --config in its place, to change it), and the flags given now.
     #[arg(long)]
     pub resume: bool,
     /// Where the networks run: auto = the GPU, or Burn's CPU backend when the GPU is a software one.
@@ -64,17 +65,30 @@ pub struct Args {
 
 /// Trains; under mpiexec, one rank of a data-parallel run. A rank that fails ends every rank
 /// (MPI_Abort), so that none waits for it.
-pub fn run(cfg: &Config, args: &Args) -> Result<()> {
+pub fn run(cfg: &Config, from_file: bool, args: &Args) -> Result<()> {
     if !(args.rank_timeout > 0.0) {
         return Err(InputError::msg(format!("--rank-timeout must be positive, not {}", args.rank_timeout)));
     }
     let ranks = Ranks::init(args.rank_timeout).map_err(InputError::wrap)?;
-    let result = train(cfg, args, &ranks);
+    let result = base(cfg, from_file, args, &ranks).and_then(|cfg| train(&cfg, args, &ranks));
     if let (Err(e), true) = (&result, ranks.size() > 1) {
         eprintln!("error: rank {} of {}: {e:#}", ranks.rank(), ranks.size());
         ranks.abort(super::exit_code(e).into());
     }
     result
+}
+
+/// The configuration a run starts from, before its flags: `--resume` without `--config` continues
+/// with the one saved in its log folder, not the build's defaults (a run started with `-c F` and
+/// resumed without it would otherwise change its networks or its numbers).
+fn base(cfg: &Config, from_file: bool, args: &Args, ranks: &Ranks) -> Result<Config> {
+    let experiment = args.exp_name.as_ref().unwrap_or(&cfg.ppo.experiment);
+    let saved = args.logs.join(format!("{experiment}_{}", args.stage.name())).join("config.toml");
+    if args.resume && !from_file && saved.is_file() {
+        say(ranks, format!("--resume: the configuration of {}", saved.display()));
+        return Config::load(&saved);
+    }
+    Ok(cfg.clone())
 }
 
 fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
@@ -118,9 +132,9 @@ fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
                 path.display()
             )));
         }
-        // A resumed run trains up to the configuration's max_iterations, which comes from this
-        // build's defaults, --config and the flags, not from the folder's config.toml: say so
-        // before anything is written, rather than start a run with no iteration left.
+        // A resumed run trains up to its configuration's max_iterations unless --max-iterations
+        // says otherwise: say so before anything is written, rather than start a run with no
+        // iteration left.
         let until = match args.stage {
             Stage::Rl => cfg.ppo.max_iterations,
             Stage::Bc => cfg.bc.max_iterations,
