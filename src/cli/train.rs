@@ -83,7 +83,7 @@ pub fn run(cfg: &Config, from_file: bool, args: &Args) -> Result<()> {
 /// resumed without it would otherwise change its networks or its numbers).
 fn base(cfg: &Config, from_file: bool, args: &Args, ranks: &Ranks) -> Result<Config> {
     let experiment = args.exp_name.as_ref().unwrap_or(&cfg.ppo.experiment);
-    let saved = args.logs.join(format!("{experiment}_{}", args.stage.name())).join("config.toml");
+    let saved = args.stage.dir(&args.logs, experiment).join("config.toml");
     if args.resume && !from_file && saved.is_file() {
         say(ranks, format!("--resume: the configuration of {}", saved.display()));
         return Config::load(&saved);
@@ -112,7 +112,7 @@ fn train(cfg: &Config, args: &Args, ranks: &Ranks) -> Result<()> {
         cfg.ppo.experiment = e.clone();
     }
     cfg.check().map_err(InputError::wrap)?; // the overrides face the same checks as a file
-    let dir = args.logs.join(format!("{}_{}", cfg.ppo.experiment, args.stage.name()));
+    let dir = args.stage.dir(&args.logs, &cfg.ppo.experiment);
     let saved = cfg.clone(); // the run's configuration, every rank's together
     // each rank: its share of the environments, its own random streams (seed + rank)
     let envs = match args.stage {

@@ -46,7 +46,7 @@ pub fn inputs(base: &Config, stage: Stage, args: &Select) -> Result<Inputs> {
 /// view, export).
 pub fn trained(base: &Config, stage: Stage, args: &Select) -> Result<(Config, PathBuf, PathBuf)> {
     let exp = args.exp_name.clone().unwrap_or_else(|| base.ppo.experiment.clone());
-    let dir = args.logs.join(format!("{exp}_{}", stage.name()));
+    let dir = stage.dir(&args.logs, &exp);
     let (ckpt, saved) = match &args.checkpoint {
         Some(f) => {
             if !f.is_file() {

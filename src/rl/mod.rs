@@ -33,6 +33,11 @@ impl Stage {
         }
     }
 
+    /// Its log folder under `logs`: logs/<experiment>_<stage>.
+    pub fn dir(self, logs: &std::path::Path, experiment: &str) -> std::path::PathBuf {
+        logs.join(format!("{experiment}_{}", self.name()))
+    }
+
     /// Its checkpoints' file prefix: model_<iter>.ckpt, checkpoint_<iter>.ckpt.
     pub fn checkpoints(self) -> &'static str {
         match self {
