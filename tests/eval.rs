@@ -10,6 +10,7 @@ use grasp_gpu::rl::import::load_rsl_rl;
 use grasp_gpu::rl::networks::ActorCritic;
 use grasp_gpu::sim::Sim;
 use grasp_gpu::task::script::{Script, snapshot};
+use grasp_gpu::twin::tree::Tree;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -84,6 +85,7 @@ fn the_scripted_pick_lifts_boxes_from_a_reached_grasp_pose() {
 fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
     let logs = tmp("eval", "logs-eval");
     let dir = trained(&logs);
+    let model = common::model();
     let o = eval(&logs, &["-B", "3", "--seed", "4"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
@@ -107,6 +109,14 @@ fn eval_reports_every_environment_and_repeats_itself_for_one_seed() {
         assert!(e["keypoint_distance"].as_f64().unwrap() > 0.0);
         assert!(e.get("box_seen_error").is_none(), "the teacher has no pose head");
         assert_eq!(e["success"].as_bool().unwrap(), e["failure"].is_null());
+        // the joints it reached put the hand where hand_reached says
+        let q: Vec<f32> = e["joints_reached"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
+        let mut t = Tree::new(&model.bodies, model.nq);
+        t.q.copy_from_slice(&q);
+        t.fk(&model.bodies);
+        let hand = e["hand_reached"].as_array().unwrap();
+        let off = (0..3).map(|k| (t.xp[model.hand][k] - hand[k].as_f64().unwrap() as f32).powi(2)).sum::<f32>().sqrt();
+        assert!(off < 1e-5, "joints_reached puts the hand {off} m from hand_reached");
     }
     // the same seed, the same evaluation
     let o = eval(&logs, &["-B", "3", "--seed", "4"]);

@@ -59,6 +59,8 @@ pub struct EnvReport {
     pub keypoint_distance: f32,
     /// The hand pose the policy reached (the close phase's target).
     pub hand_reached: [f32; 7],
+    /// The joint positions there (7 arm joints, 2 fingers; rad, m): which joint stopped at a limit.
+    pub joints_reached: [f32; 9],
     /// Box centre height at the end of the lift phase above its start (m).
     pub lift: f32,
     pub success: bool,
@@ -128,6 +130,7 @@ pub fn episode(script: &Script, s0: &Snapshot, ends: [&Snapshot; 5], seen: Optio
         box_turned_deg: turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]),
         keypoint_distance: pol.keypoint_distance,
         hand_reached: pol.hand,
+        joints_reached: pol.qpos,
         lift: lift.box_pose[2] - s0.box_pose[2],
         success: failure.is_none(),
         failure,
