@@ -1,7 +1,5 @@
 // The per-step action IK: action (hand delta position, delta rotation) -> joint position targets
-// q + v + dq: v = opt.posture (home - q) pulls the arm toward its home posture, and one
-// damped-least-squares step dq on the action's hand motion less J v keeps the hand where the action
-// puts it (to first order), so only the redundant swivel goes home; the fingers get the gripper target.
+// q + dq by one damped-least-squares step; the fingers get the gripper target.
 // CPU twin: src/twin/ik.rs (ik_step). Dispatcher: src/sim/ik.rs, which writes this stage's `fn main`
 // for the model's tree (src/sim/tree.rs says why) and appends it to the bindings here.
 //
@@ -13,11 +11,9 @@
 // | 3       | qpos   | (n_env, nq)   | joint positions (in)                      | rad, m  |
 // | 4       | action | (n_env, 6)    | policy output, scaled by action_scale     | 1       |
 // | 5       | ctrl   | (n_env, nv)   | PD targets (out)                          | rad, m  |
-// | 6       | home   | (nq)          | the posture that opt.posture pulls toward | rad, m  |
 // Bindings 0 to 3 are declared by the include (shared/ik.wgsl).
 
 //!include shared/ik.wgsl
 
 @group(0) @binding(4) var<storage, read_write> action: array<f32>;
 @group(0) @binding(5) var<storage, read_write> ctrl: array<f32>;
-@group(0) @binding(6) var<storage, read_write> home: array<f32>;

@@ -414,14 +414,11 @@ pub struct IkConfig {
     pub max_iter: u32,
     pub pos_tol: f32,
     pub rot_tol: f32,
-    /// Action step: the share of the way back to control.default_qpos that the arm's redundant
-    /// (null-space) motion takes each control step; 0: plain damped least squares.
-    pub posture: f32,
 }
 
 impl Default for IkConfig {
     fn default() -> Self {
-        Self { damping: 0.01, max_iter: 100, pos_tol: 1e-3, rot_tol: 0.01, posture: 0.0 }
+        Self { damping: 0.01, max_iter: 100, pos_tol: 1e-3, rot_tol: 0.01 }
     }
 }
 
@@ -580,9 +577,6 @@ impl Config {
         }
         if p.experiment.is_empty() || p.experiment.contains(['/', '\\']) {
             bail!("ppo.experiment must be a plain folder name, not {:?}", p.experiment);
-        }
-        if !(0.0..=1.0).contains(&self.ik.posture) {
-            bail!("ik.posture must be in [0, 1] (the share of the way home per step), got {}", self.ik.posture);
         }
         let c = &self.control;
         if [c.kv.len(), c.force_limit.len(), c.default_qpos.len()].iter().any(|&l| l != c.kp.len()) {

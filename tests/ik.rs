@@ -17,13 +17,6 @@ fn sim() -> Sim {
     Sim::from_model(model(), &Config::default()).unwrap()
 }
 
-/// The action IK with `[ik] posture` set.
-fn sim_with_posture(posture: f32) -> Sim {
-    let mut cfg = Config::default();
-    cfg.ik.posture = posture;
-    Sim::from_model(model(), &cfg).unwrap()
-}
-
 fn hand_pose(sim: &Sim, q: &[f32]) -> ([f32; 3], [f32; 4]) {
     let mut t = Tree::new(&sim.model.bodies, sim.model.nv);
     t.q.copy_from_slice(q);
@@ -37,12 +30,7 @@ fn norm(v: [f32; 3]) -> f32 {
 
 #[test]
 fn action_step_matches_cpu_twin() {
-    for sim in [sim(), sim_with_posture(0.05)] {
-        action_step_matches_twin(&sim);
-    }
-}
-
-fn action_step_matches_twin(sim: &Sim) {
+    let sim = sim();
     let m = &sim.model;
     let n = 2048;
     let mut rng = Rng(5);
@@ -54,44 +42,11 @@ fn action_step_matches_twin(sim: &Sim) {
     sim.ik_step(&s, &sim.gpu.upload(&action));
     let gpu: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
     let mut want = vec![0.0; n * m.nv];
-    twin::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want, &sim.home);
+    twin::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
     // (J J^T + 1e-4 I) near singular configurations amplifies f32 rounding up to ~1e4 times.
     let e = max_abs_diff(&gpu, &want);
-    eprintln!("action IK (posture {}), GPU vs twin over {n} envs: {e:e}", sim.ik_opt.posture);
+    eprintln!("action IK, GPU vs twin over {n} envs: {e:e}");
     assert!(e < 1e-3, "{e:e}");
-}
-
-#[test]
-fn posture_pulls_the_arm_home_in_the_null_space_and_leaves_the_hand() {
-    let (plain, pulled) = (sim(), sim_with_posture(0.05));
-    // Arms reaching low near the base with the elbow's swivel turned away from home (a config the
-    // teacher left its arm in: joint 5 at -1.06), no action: the plain step holds still.
-    let start = vec![0.83, -0.02, 0.01, -2.99, -1.06, 2.93, 1.89, 0.04, 0.04];
-    let (p0, r0) = hand_pose(&plain, &start);
-    let s = plain.state(1).unwrap();
-    let mut q = start.clone();
-    for step in 0..40 {
-        s.set_qpos(plain.gpu, &q);
-        pulled.ik_step(&s, &pulled.gpu.upload(&[0.0f32; 6]));
-        q = pulled.gpu.read(&s.ctrl).unwrap();
-        if step == 0 {
-            s.set_qpos(plain.gpu, &start);
-            plain.ik_step(&s, &plain.gpu.upload(&[0.0f32; 6]));
-            let still: Vec<f32> = plain.gpu.read(&s.ctrl).unwrap();
-            assert!(max_abs_diff(&still[..7], &start[..7]) < 1e-6, "posture 0: no action, no motion");
-        }
-    }
-    let (p1, r1) = hand_pose(&plain, &q);
-    let moved = norm([p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]);
-    let turned = norm(rotation_error(r1, r0));
-    let dist = |q: &[f32]| q[..7].iter().zip(&home()[..7]).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
-    eprintln!("40 steps of the pull: joints {:.3} -> {:.3} rad from home, hand moved {moved:.2e} m, turned {turned:.2e} rad; q {q:?}", dist(&start), dist(&q));
-    let swung = q[..7].iter().zip(&start[..7]).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
-    assert!(dist(&q) < dist(&start) - 0.1, "the swivel went home by at least 0.1 rad");
-    // The joints swing by over 0.5 rad (unprojected, enough to carry the hand 10 cm); the hand moves
-    // only by the step's second-order error, which the policy's next action corrects.
-    assert!(swung > 0.5 && moved < 0.01 && turned < 5e-3, "joints {swung} rad, the hand {moved} m, {turned} rad");
-    assert_eq!((q[7], q[8]), (pulled.ik_opt.gripper, pulled.ik_opt.gripper), "fingers to the gripper target");
 }
 
 #[test]

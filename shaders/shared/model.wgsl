@@ -54,7 +54,6 @@ struct IkOpt {
     rot_tol: f32,       // full solve: ... and this rotation error (rad)
     finger0: u32,       // dofs of the two fingers (take `gripper`, not IK)
     finger1: u32,
-    posture: f32,       // action step: null-space pull toward the home posture, per step
 }
 
 const GEOM_BOX: u32 = 0u;      // size.xyz: half extents

@@ -87,7 +87,6 @@ pub struct IkOpt {
     pub rot_tol: f32,
     pub finger0: u32,
     pub finger1: u32,
-    pub posture: f32,
 }
 
 /// Mirrors WGSL `Geom`.

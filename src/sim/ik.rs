@@ -14,7 +14,7 @@ impl Sim {
         self.gpu.launch_generated(
             &self.ik_shader,
             s.n_env as u32,
-            &[&s.dims_hand, &self.bodies, &self.ik_opt_buf, &s.qpos, action, &s.ctrl, &self.home_buf],
+            &[&s.dims_hand, &self.bodies, &self.ik_opt_buf, &s.qpos, action, &s.ctrl],
         );
     }
 
@@ -37,28 +37,19 @@ impl Sim {
     }
 }
 
-/// shaders/ik.wgsl completed with its entry point for `model`: fk, the hand Jacobian, the pull home,
-/// one damped least squares step on the scaled action less the pull's hand motion, the targets.
+/// shaders/ik.wgsl completed with its entry point for `model`: fk, the hand Jacobian, one damped
+/// least squares step on the scaled action, the targets.
 pub(super) fn step_shader(model: &Model) -> Generated {
     tree::stage("ik", model, |o| {
         tree::fk(o, model);
         let h = model.hand;
         let cols = tree::jacobian(o, model, h, &format!("xp{h}"));
-        // The pull home v (twin: ik_step) leaves the hand's motion to dls on dx - J v.
-        wgsl!(o, "var jvl = vec3<f32>(0.0);\n    var jva = vec3<f32>(0.0);");
-        for i in 0..model.nv {
-            wgsl!(o, "let v{i} = opt.posture * (home[{i}] - q{i});");
-        }
-        for i in &cols {
-            wgsl!(o, "jvl += jl{i} * v{i};\n    jva += ja{i} * v{i};");
-        }
         for a in 0..6 {
-            let jv = ["jvl.x", "jvl.y", "jvl.z", "jva.x", "jva.y", "jva.z"][a];
-            wgsl!(o, "var x{a} = action[env * 6u + {a}u] * opt.action_scale - {jv};");
+            wgsl!(o, "var x{a} = action[env * 6u + {a}u] * opt.action_scale;");
         }
         dls(o, model.nv, &cols);
         for i in 0..model.nv {
-            wgsl!(o, "ctrl[env * {}u + {i}u] = select(q{i} + v{i} + dq{i}, opt.gripper, {i}u == opt.finger0 || {i}u == opt.finger1);", model.nv);
+            wgsl!(o, "ctrl[env * {}u + {i}u] = select(q{i} + dq{i}, opt.gripper, {i}u == opt.finger0 || {i}u == opt.finger1);", model.nv);
         }
     })
 }

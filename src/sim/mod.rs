@@ -27,8 +27,6 @@ pub struct Sim {
     pub model: Model,
     pub opt: Opt,
     pub ik_opt: IkOpt,
-    /// The posture the action IK pulls toward (control.default_qpos; ik.posture says how hard).
-    pub home: Vec<f32>,
     /// Physics substeps per control step.
     pub substeps: u32,
     /// Whether `physics` finds contacts (config sim.contacts); without, ncon stays 0.
@@ -36,7 +34,7 @@ pub struct Sim {
     /// The box every new state starts with (config `task.box_*`).
     pub free_box: FreeBox,
     /// Read-only, shared by all environments: (n_body) Body, (nv) Dof, (n_geom) Geom (the collision
-    /// geoms of bodies that move), Opt, IkOpt, the home posture.
+    /// geoms of bodies that move), Opt, IkOpt.
     pub(crate) bodies: Handle,
     geoms: Handle,
     dofs: Handle,
@@ -44,8 +42,6 @@ pub struct Sim {
     ik_opt_buf: Handle,
     /// IkOpt with the gripper at control.gripper_closed (the scripted close and lift).
     ik_closed_buf: Handle,
-    /// `home`, (nv).
-    home_buf: Handle,
     /// The stages with their entry points written for this model (src/sim/tree.rs).
     dynamics_shader: Generated,
     collide_shader: Generated,
@@ -79,7 +75,6 @@ impl Sim {
             rot_tol: cfg.ik.rot_tol,
             finger0: finger(model.left_finger),
             finger1: finger(model.right_finger),
-            posture: cfg.ik.posture,
         };
         let geoms = model.moving_collision_geoms();
         Ok(Self {
@@ -90,7 +85,6 @@ impl Sim {
             opt_buf: gpu.upload(&[opt]),
             ik_opt_buf: gpu.upload(&[ik_opt]),
             ik_closed_buf: gpu.upload(&[IkOpt { gripper: cfg.control.gripper_closed, ..ik_opt }]),
-            home_buf: gpu.upload(&cfg.control.default_qpos),
             dynamics_shader: dynamics::shader(&model),
             collide_shader: collide::shader(&model, &geoms),
             ik_shader: ik::step_shader(&model),
@@ -99,7 +93,6 @@ impl Sim {
             model,
             opt,
             ik_opt,
-            home: cfg.control.default_qpos.clone(),
             substeps: cfg.sim.substeps,
             contacts: cfg.sim.contacts,
             free_box: cfg.task.free_box(),

@@ -43,23 +43,19 @@ pub fn dls(t: &Tree, dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
     }
 }
 
-/// ik.wgsl: qpos (n_env, nv), action (n_env, 6), home (nv) -> ctrl (n_env, nv) = q + v + dq, with
-/// v = opt.posture (home - q) and dq the damped least squares step on dx - J v.
-#[allow(clippy::too_many_arguments)] // the shader's bindings, in order
-pub fn ik_step(bodies: &[Body], nv: usize, hand: usize, opt: &IkOpt, qpos: &[f32], action: &[f32], ctrl: &mut [f32], home: &[f32]) {
+/// ik.wgsl: qpos (n_env, nv), action (n_env, 6) -> ctrl (n_env, nv).
+pub fn ik_step(bodies: &[Body], nv: usize, hand: usize, opt: &IkOpt, qpos: &[f32], action: &[f32], ctrl: &mut [f32]) {
     let mut t = Tree::new(bodies, nv);
     let mut dq = vec![0.0; nv];
     for env in 0..qpos.len() / nv {
         t.q.copy_from_slice(&qpos[env * nv..][..nv]);
         t.fk(bodies);
         t.jacobian(bodies, hand, t.xp[hand]);
-        let v: Vec<f32> = (0..nv).map(|i| opt.posture * (home[i] - t.q[i])).collect();
-        let jv = |a: usize| (0..nv).map(|i| if a < 3 { t.jlin[i][a] } else { t.jang[i][a - 3] } * v[i]).sum::<f32>();
-        let dx: [f32; 6] = std::array::from_fn(|a| action[env * 6 + a] * opt.action_scale - jv(a));
+        let dx: [f32; 6] = std::array::from_fn(|a| action[env * 6 + a] * opt.action_scale);
         dls(&t, dx, opt.damping, &mut dq);
         for i in 0..nv {
             let finger = i == opt.finger0 as usize || i == opt.finger1 as usize;
-            ctrl[env * nv + i] = if finger { opt.gripper } else { t.q[i] + v[i] + dq[i] };
+            ctrl[env * nv + i] = if finger { opt.gripper } else { t.q[i] + dq[i] };
         }
     }
 }
