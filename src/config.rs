@@ -242,7 +242,7 @@ impl Default for TaskConfig {
             box_yaw: [-q, q],
             box_z: 0.025,
             keypoint_offset: 0.5,
-            tip_offset: 0.06,
+            tip_offset: 0.045,
             reward_scale: 1.0,
             box_size: [0.08, 0.03, 0.06],
             box_density: 600.0,
@@ -757,14 +757,14 @@ mod tests {
         let d = Config::default().bc;
         assert!(d.keypoints && !d.stereo_pose && !d.pose_scaled && d.ema_decay == 0.995, "the default's pose head is the reference's");
         assert_eq!((b.max_iterations, b.save_interval), (300, 50));
-        // the reference's stage 1: the box fixed in training, no knocks
-        assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0);
+        // the reference's stage 1: the box fixed in training, no knocks, the gripper frame 6 cm down
+        assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0 && cfg.task.tip_offset == 0.06);
         let d = Config::default();
-        assert!(d.task.box_free && d.task.knock_m == 0.01 && d.task.knock_deg == 10.0);
+        assert!(d.task.box_free && d.task.knock_m == 0.01 && d.task.knock_deg == 10.0 && d.task.tip_offset == 0.045);
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
-        (back.task.box_free, back.task.knock_m) = (d.task.box_free, d.task.knock_m);
-        assert_eq!(back, d, "only [bc] and the box in training depart");
+        (back.task.box_free, back.task.knock_m, back.task.tip_offset) = (d.task.box_free, d.task.knock_m, d.task.tip_offset);
+        assert_eq!(back, d, "only [bc], the box in training and the gripper frame depart");
         // configs/student_stereo.toml: the default but for its pose head and pose loss
         let stereo = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_stereo.toml"))).unwrap();
         assert_eq!(stereo.bc, BcConfig { stereo_pose: true, pose_scaled: true, ..d.bc.clone() });

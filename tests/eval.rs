@@ -27,25 +27,30 @@ fn read_json(p: &Path) -> serde_json::Value {
 }
 
 #[test]
-fn the_scripted_pick_lifts_boxes_from_a_reached_grasp_pose() {
-    // What the policy is trained to leave behind: the open gripper straddling the box, fingertip pads
-    // at the height of its centre, closing across its short side. From there the script alone must
-    // close, lift, carry and bring the hand home.
+fn the_scripted_pick_lifts_boxes_from_the_pose_the_reward_trains_for() {
+    // What the reward trains the policy to leave behind: the open gripper straddling the box, the
+    // fingers' midpoint task.tip_offset above its centre, closing across its short side. The default
+    // puts the pads' centres at the height of the box's centre (the reference's 0.06 pinches the box
+    // 1.5 cm above it; docs/recipe.md has what that costs). From there the script alone must close,
+    // lift, carry and bring the hand home.
     let mut cfg = Config::default();
     cfg.task.box_free = true;
     let sim = Sim::new(&cfg).unwrap();
     let (gpu, m) = (sim.gpu, &sim.model);
+    let pads = cfg.task.tip_offset - m.fingertip(m.left_finger)[2];
+    assert!(pads.abs() < 2e-3, "the default's pads sit {pads} m above the box's centre");
     let n = 64;
     let mut rng = Rng(5);
     let boxes: Vec<[f32; 7]> = (0..n)
         .map(|_| {
             let (x, y, yaw) = (rng.uniform(0.3, 0.6), rng.uniform(-0.25, 0.25), rng.uniform(-0.7, 0.7));
             let q = down(yaw);
-            [x, y, cfg.task.box_z, q[0], q[1], q[2], q[3]]
+            [x, y, sim.free_box.half[2], q[0], q[1], q[2], q[3]]
         })
         .collect();
-    let depth = common::fingertip_depth(m);
-    let hand: Vec<f32> = boxes.iter().flat_map(|b| [b[0], b[1], sim.free_box.half[2] + depth, b[3], b[4], b[5], b[6]]).collect();
+    // The hand points down: the fingers' origins sit their joint's offset below it.
+    let hand_z = sim.free_box.half[2] + cfg.task.tip_offset + m.bodies[m.left_finger].pos[2];
+    let hand: Vec<f32> = boxes.iter().flat_map(|b| [b[0], b[1], hand_z, b[3], b[4], b[5], b[6]]).collect();
     let s = sim.state(n).unwrap();
     s.set_qpos(gpu, &cfg.control.default_qpos.repeat(n));
     gpu.write(&s.ik_goal, &hand);
