@@ -59,8 +59,9 @@ pub struct EnvReport {
     pub keypoint_distance: f32,
     /// The hand pose the policy reached (the close phase's target).
     pub hand_reached: [f32; 7],
-    /// The joint positions there (7 arm joints, 2 fingers; rad, m): which joint stopped at a limit.
-    pub joints_reached: [f32; 9],
+    /// The joint positions there (nq: the Panda's 7 arm joints, then its 2 fingers; rad, m): which
+    /// joint a stalled arm stopped at.
+    pub joints_reached: Vec<f32>,
     /// Box centre height at the end of the lift phase above its start (m).
     pub lift: f32,
     pub success: bool,
@@ -130,7 +131,7 @@ pub fn episode(script: &Script, s0: &Snapshot, ends: [&Snapshot; 5], seen: Optio
         box_turned_deg: turned_deg(&pol.box_pose[3..], &s0.box_pose[3..]),
         keypoint_distance: pol.keypoint_distance,
         hand_reached: pol.hand,
-        joints_reached: pol.qpos,
+        joints_reached: pol.qpos.clone(),
         lift: lift.box_pose[2] - s0.box_pose[2],
         success: failure.is_none(),
         failure,

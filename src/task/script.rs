@@ -46,12 +46,12 @@ impl Phase {
 }
 
 /// One environment at a phase boundary.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Snapshot {
     /// The hand's position (m) and quaternion (w, x, y, z).
     pub hand: [f32; 7],
-    /// The joint positions (the 7 arm joints, then the 2 fingers; rad and m).
-    pub qpos: [f32; 9],
+    /// The joint positions (nq; the Panda's 7 arm joints, then its 2 fingers; rad and m).
+    pub qpos: Vec<f32>,
     /// The fingertip pads' centres (left, right), world frame (m).
     pub pads: [V3; 2],
     pub box_pose: [f32; 7],
@@ -73,7 +73,7 @@ pub fn snapshot(sim: &Sim, s: &State, task: &TaskOpt) -> Result<Vec<Snapshot>> {
             let (hp, hq) = (t.xp[m.hand], t.xr[m.hand]);
             Snapshot {
                 hand: [hp[0], hp[1], hp[2], hq[0], hq[1], hq[2], hq[3]],
-                qpos: t.q[..9].try_into().expect("the Panda has 9 joints"),
+                qpos: t.q.clone(),
                 pads: [pad(m.left_finger), pad(m.right_finger)],
                 box_pose: b,
                 keypoint_distance: keypoint_distance(task, &t, [b[0], b[1], b[2]], [b[3], b[4], b[5], b[6]]),
@@ -205,7 +205,7 @@ mod tests {
         let s = Script::new(&EvalConfig::default());
         let at = |c: V3| Snapshot {
             hand: [0.0; 7],
-            qpos: [0.0; 9],
+            qpos: vec![0.0; 9],
             pads: [[0.4, 0.02, 0.3], [0.4, -0.02, 0.3]],
             box_pose: [c[0], c[1], c[2], 1.0, 0.0, 0.0, 0.0],
             keypoint_distance: 0.0,
