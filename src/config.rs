@@ -1,6 +1,7 @@
-//! One typed configuration, TOML in and out. Defaults are the reference recipe (docs/recipe.md), so an
-//! empty file, or no file, gives the reference run. The default file and the robot are compiled in: the
-//! binary runs from any folder without the checkout.
+//! One typed configuration, TOML in and out. Defaults are configs/grasp.toml: the reference recipe but
+//! where docs/recipe.md says they depart from it, so an empty file, or no file, gives the default run
+//! and configs/reference_recipe.toml the reference's. The default file and the robot are compiled in:
+//! the binary runs from any folder without the checkout.
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};

@@ -19,8 +19,8 @@ use std::process::ExitCode;
 #[derive(Parser, Debug)]
 #[command(name = "grasp-gpu", version, about = "A GPU engine that teaches a Franka Panda to grasp")]
 pub struct Cli {
-    /// Configuration file (TOML); missing keys take the reference recipe's values (default: the
-    /// built-in configuration, which `config --print` shows).
+    /// Configuration file (TOML); missing keys keep the built-in configuration's values, which
+    /// `config --print` shows (configs/reference_recipe.toml: the reference recipe's).
     #[arg(long, short = 'c', global = true)]
     pub config: Option<PathBuf>,
     #[command(subcommand)]
