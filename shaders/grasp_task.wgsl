@@ -71,12 +71,9 @@ struct Fingers {
     quat: vec4<f32>,
 }
 
-// Sum of the distances between the gripper's and the box's keypoints. With hover_gain > 0 the
-// gripper's frame counts lower by hover_gain x its distance from the box in the table's plane, so
-// the best height rises with that distance: the hand is paid to align before it descends.
+// Sum of the distances between the gripper's and the box's keypoints.
 fn keypoint_distance(f: Fingers, bp: vec3<f32>, bq: vec4<f32>) -> f32 {
-    let mid = f.mid - vec3<f32>(0.0, 0.0, opt.tip_offset);
-    let gp = mid - vec3<f32>(0.0, 0.0, opt.hover_gain * length(mid.xy - bp.xy));
+    let gp = f.mid - vec3<f32>(0.0, 0.0, opt.tip_offset);
     var d = 0.0;
     for (var k = 0u; k < 7u; k++) {
         let o = keypoint(k);

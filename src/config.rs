@@ -230,10 +230,6 @@ pub struct TaskConfig {
     /// more than knock_deg; 0 never ends one. Evaluation never ends an episode early.
     pub knock_m: f32,
     pub knock_deg: f32,
-    /// The reward's gripper frame counts lower by hover_gain x its distance from the box in the
-    /// table's plane (not in the reference; 0: off), so the best height above the box rises with
-    /// that distance.
-    pub hover_gain: f32,
 }
 
 impl Default for TaskConfig {
@@ -255,7 +251,6 @@ impl Default for TaskConfig {
             box_free: true,
             knock_m: 0.01,
             knock_deg: 10.0,
-            hover_gain: 0.0,
         }
     }
 }
@@ -606,9 +601,6 @@ impl Config {
         }
         if !(self.task.knock_m >= 0.0 && self.task.knock_deg > 0.0 && self.task.knock_deg <= 90.0) {
             bail!("task.knock_m must be >= 0 and task.knock_deg in (0, 90] (got {} and {})", self.task.knock_m, self.task.knock_deg);
-        }
-        if !(self.task.hover_gain >= 0.0 && self.task.hover_gain.is_finite()) {
-            bail!("task.hover_gain must be finite and >= 0 (got {})", self.task.hover_gain);
         }
         let r = &self.render;
         let Some(first) = r.cameras.first() else { bail!("render.cameras must hold at least one camera") };

@@ -49,14 +49,6 @@ fn task_stage_matches_cpu_twin_with_knocks() {
     twin_matches(&env(1024, 3));
 }
 
-/// The same with the reward's hover funnel on.
-#[test]
-fn task_stage_matches_cpu_twin_with_hover_gain() {
-    let mut cfg = Config::default();
-    (cfg.task.seed, cfg.task.box_free, cfg.task.hover_gain) = (3, false, 1.5);
-    twin_matches(&GraspEnv::new(&cfg, 1024).unwrap());
-}
-
 fn twin_matches(e: &GraspEnv) {
     let n = e.state.n_env;
     e.reset_all(false);
@@ -198,45 +190,6 @@ fn reward_is_dt_when_the_frames_coincide_and_obs_starts_with_finger_minus_box() 
             let fp = 0.5 * (xpos[(i * nb + m.left_finger) * 3 + k] + xpos[(i * nb + m.right_finger) * 3 + k]);
             assert_eq!(obs[i * N_OBS + k], fp - bp[i * 7 + k], "env {i} axis {k}");
         }
-    }
-}
-
-/// With hover_gain g, a gripper frame d off the box in the table's plane is best g d above it: the
-/// frames, alike in orientation, then differ by d alone on each of the 7 keypoints, where at the
-/// box's own height they differ by d sqrt(1 + g^2).
-#[test]
-fn hover_gain_raises_the_best_height_with_the_distance_in_the_plane() {
-    let (n, g, d) = (8, 1.5f32, 0.02f32);
-    let mut cfg = Config::default();
-    (cfg.task.box_free, cfg.task.hover_gain) = (false, g);
-    let e = GraspEnv::new(&cfg, n).unwrap();
-    e.reset_all(false);
-    let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
-    let qpos = random_qpos(m, n, 8);
-    gpu.write(&s.qpos, &qpos);
-    let mut t = twin::tree::Tree::new(&m.bodies, m.nq);
-    let mut reward_with_box_at = |below: f32| {
-        let box_pose: Vec<f32> = qpos
-            .chunks(m.nq)
-            .flat_map(|q| {
-                t.q.copy_from_slice(q);
-                t.fk(&m.bodies);
-                let (l, r) = (t.xp[m.left_finger], t.xp[m.right_finger]);
-                let q = t.xr[m.left_finger];
-                let mid = [0.5 * (l[0] + r[0]), 0.5 * (l[1] + r[1]), 0.5 * (l[2] + r[2]) - e.opt.tip_offset];
-                [mid[0] + d, mid[1], mid[2] - below, q[0], q[1], q[2], q[3]]
-            })
-            .collect();
-        gpu.write(&s.box_pose, &box_pose);
-        e.task(MODE_STEP);
-        read(&e, &e.reward)
-    };
-    let (hover, level) = (reward_with_box_at(g * d), reward_with_box_at(0.0));
-    let want = |dist: f32| (-7.0 * dist).exp() * e.opt.dt;
-    for i in 0..n {
-        assert!((hover[i] - want(d)).abs() < 1e-7, "env {i}: {} against {}", hover[i], want(d));
-        assert!((level[i] - want(d * (1.0 + g * g).sqrt())).abs() < 1e-7, "env {i}: {} at the box's height", level[i]);
-        assert!(hover[i] > level[i] * 1.1, "env {i}: hovering pays");
     }
 }
 

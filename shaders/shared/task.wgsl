@@ -21,7 +21,7 @@ struct TaskOpt {
     tip_offset: f32,     // gripper frame: finger midpoint lowered by this (m, world z)
     knock_m: f32,        // > 0: the episode ends where the box moved this far (m) in the table's plane
     knock_cos: f32,      // ... or its axes turned out of the vertical by more than acos(knock_cos)
-    hover_gain: f32,     // gripper frame lowered further by this x its distance from the box in the table's plane
+    pad0: u32,
 }
 
 struct Episode {

@@ -26,7 +26,7 @@ pub struct TaskOpt {
     pub tip_offset: f32,
     pub knock_m: f32,
     pub knock_cos: f32,
-    pub hover_gain: f32,
+    pub pad0: u32,
 }
 
 /// Mirrors WGSL `Episode`.
@@ -46,7 +46,7 @@ mod tests {
         assert_wgsl_layout!(
             super::TaskOpt,
             "TaskOpt",
-            [box_lo, box_hi, seed, max_len, mode, left, right, dt, reward_scale, keypoint, tip_offset, knock_m, knock_cos, hover_gain]
+            [box_lo, box_hi, seed, max_len, mode, left, right, dt, reward_scale, keypoint, tip_offset, knock_m, knock_cos, pad0]
         );
         assert_wgsl_layout!(super::Episode, "Episode", [len, resets, sum, pad0]);
     }

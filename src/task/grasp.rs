@@ -68,7 +68,7 @@ impl GraspEnv {
             tip_offset: t.tip_offset,
             knock_m: if t.box_free { t.knock_m } else { 0.0 },
             knock_cos: t.knock_deg.to_radians().cos(),
-            hover_gain: t.hover_gain,
+            pad0: 0,
         };
         let gpu = sim.gpu;
         let zeros = |len: usize| gpu.upload(&vec![0f32; len]);

@@ -34,8 +34,7 @@ fn keypoint(opt: &TaskOpt, k: usize) -> V3 {
 /// Sum of the distances between the gripper's and the box's keypoints (poses in `t`).
 pub fn keypoint_distance(opt: &TaskOpt, t: &Tree, bp: V3, bq: [f32; 4]) -> f32 {
     let (l, r) = (opt.left as usize, opt.right as usize);
-    let mid = sub(scale(add(t.xp[l], t.xp[r]), 0.5), [0.0, 0.0, opt.tip_offset]);
-    let gp = sub(mid, [0.0, 0.0, opt.hover_gain * (mid[0] - bp[0]).hypot(mid[1] - bp[1])]);
+    let gp = sub(scale(add(t.xp[l], t.xp[r]), 0.5), [0.0, 0.0, opt.tip_offset]);
     let gq = t.xr[l];
     (0..7)
         .map(|k| {
