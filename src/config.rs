@@ -230,9 +230,6 @@ pub struct TaskConfig {
     /// more than knock_deg; 0 never ends one. Evaluation never ends an episode early.
     pub knock_m: f32,
     pub knock_deg: f32,
-    /// Stage 1 anneals the knock rule: its thresholds are knock_start_scale x (knock_m, knock_deg)
-    /// at the first iteration and fall linearly to (knock_m, knock_deg) at the last; 1 keeps them.
-    pub knock_start_scale: f32,
 }
 
 impl Default for TaskConfig {
@@ -254,7 +251,6 @@ impl Default for TaskConfig {
             box_free: true,
             knock_m: 0.01,
             knock_deg: 10.0,
-            knock_start_scale: 1.0,
         }
     }
 }
@@ -605,10 +601,6 @@ impl Config {
         }
         if !(self.task.knock_m >= 0.0 && self.task.knock_deg > 0.0 && self.task.knock_deg <= 90.0) {
             bail!("task.knock_m must be >= 0 and task.knock_deg in (0, 90] (got {} and {})", self.task.knock_m, self.task.knock_deg);
-        }
-        let s = self.task.knock_start_scale;
-        if !(s >= 1.0 && s * self.task.knock_deg <= 90.0) {
-            bail!("task.knock_start_scale must be >= 1, with knock_start_scale x knock_deg at most 90 (got {s})");
         }
         let r = &self.render;
         let Some(first) = r.cameras.first() else { bail!("render.cameras must hold at least one camera") };

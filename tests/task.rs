@@ -247,30 +247,6 @@ fn a_knocked_box_ends_the_episode_without_a_time_out() {
     }
 }
 
-/// With knock_start_scale 2 the rule is lenient at training's start and tightens to the configured
-/// thresholds by its end: a box moved 1.25 knock_m (or tipped 1.25 knock_deg) is knocked only at
-/// the end, one moved 1.75 knock_m from halfway, one moved 2.5 knock_m all along.
-#[test]
-fn the_knock_rule_tightens_over_training() {
-    let mut cfg = Config::default();
-    cfg.task.knock_start_scale = 2.0;
-    let (k, deg) = (cfg.task.knock_m, cfg.task.knock_deg);
-    let mut e = GraspEnv::new(&cfg, 4).unwrap();
-    let tip = twin::math::quat_mul(twin::math::quat_axis_angle([0.0, 1.0, 0.0], (1.25 * deg).to_radians()), [0.0, 1.0, 0.0, 0.0]);
-    for (progress, want) in [(0.0, [0.0, 0.0, 1.0, 0.0]), (0.5, [0.0, 1.0, 1.0, 0.0]), (1.0, [1.0, 1.0, 1.0, 1.0])] {
-        e.reset_all(false);
-        let mut pose = read(&e, &e.state.box_pose);
-        pose[0] += 1.25 * k;
-        pose[7 + 1] += 1.75 * k;
-        pose[2 * 7] -= 2.5 * k;
-        pose[3 * 7 + 3..3 * 7 + 7].copy_from_slice(&tip);
-        e.sim.gpu.write(&e.state.box_pose, &pose);
-        e.set_progress(progress);
-        e.task(MODE_STEP);
-        assert_eq!(read(&e, &e.done), want, "training {:.0}% done", 100.0 * progress);
-    }
-}
-
 fn actions(n: usize, rng: &mut Rng, e: &GraspEnv) -> Tensor<2> {
     let a: Vec<f32> = (0..n * 6).map(|_| rng.uniform(-1.0, 1.0)).collect();
     Tensor::from_data(TensorData::new(a, [n, 6]), &e.sim.gpu.device)

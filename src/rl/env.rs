@@ -49,8 +49,6 @@ pub trait VecEnv {
     fn episode_steps(&self) -> usize;
     /// Applies actions (n_env, num_actions) for one control step.
     fn step(&mut self, actions: Tensor<2>) -> Result<Step>;
-    /// Training's progress, the share of its iterations done, for what a task anneals over it.
-    fn set_progress(&mut self, _done: f32) {}
 }
 
 /// What the student sees of the current state (after the last step's resets). The tensors view the

@@ -31,8 +31,6 @@ pub struct GraspEnv {
     pub state: State,
     pub opt: TaskOpt,
     episode_length_s: f32,
-    /// The knock rule at the end of training (m, degrees) and its scale at the start.
-    knock: (f32, f32, f32),
     /// TaskOpt for MODE_STEP, MODE_RESET, MODE_RESET_SPREAD.
     opts: [Handle; 3],
     /// grasp_task.wgsl with its entry point written for the model.
@@ -88,7 +86,6 @@ impl GraspEnv {
             final_len: zeros(n_env),
             nonfinite: gpu.upload(&[0u32]),
             episode_length_s: t.episode_length_s,
-            knock: (opt.knock_m, t.knock_deg, t.knock_start_scale),
             opt,
             state,
             sim,
@@ -194,19 +191,6 @@ impl VecEnv for GraspEnv {
 
     fn episode_steps(&self) -> usize {
         self.opt.max_len as usize
-    }
-
-    /// The knock rule: knock_start_scale x the configured thresholds at 0, falling linearly to them at 1.
-    fn set_progress(&mut self, done: f32) {
-        let (m, deg, start) = self.knock;
-        if start == 1.0 {
-            return;
-        }
-        let s = start + (1.0 - start) * done.clamp(0.0, 1.0);
-        (self.opt.knock_m, self.opt.knock_cos) = (m * s, (deg * s).to_radians().cos());
-        for (mode, h) in [MODE_STEP, MODE_RESET, MODE_RESET_SPREAD].into_iter().zip(&self.opts) {
-            self.sim.gpu.write(h, &[TaskOpt { mode, ..self.opt }]);
-        }
     }
 
     fn step(&mut self, actions: Tensor<2>) -> Result<Step> {

@@ -94,7 +94,6 @@ impl<E: VecEnv> Runner<E> {
         log.note(&format!("iteration {} compiles the shaders first: minutes on a machine's first run, seconds later", start + 1));
         let mut first_s = 0.0;
         while self.iteration < until {
-            self.env.set_progress(self.iteration as f32 / until as f32);
             let t0 = Instant::now();
             let policy = self.ppo.model.valid();
             let mut r = Rollout::default();
