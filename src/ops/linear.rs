@@ -25,7 +25,8 @@ use burn::tensor::Tensor;
 use burn::tensor::activation;
 use rayon::prelude::*;
 
-use super::{matmul, on_flex, tensor, values};
+use super::{fill_rows, matmul, matmul_into, on_flex, tensor, values};
+use std::mem::MaybeUninit;
 
 #[backend_extension(Flex, Autodiff)]
 pub trait DenseBackend: Backend {
@@ -70,14 +71,17 @@ impl DenseBackend for Flex {
         let ((xs, x), (ws, w), (_, b)) = (values(&x), values(&weight), values(&bias));
         let (n, k, o) = (xs[0], xs[1], ws[1]);
         assert_eq!(ws[0], k, "weight (k, o) for inputs of {k}");
-        let mut y = vec![0f32; n * o];
-        y.par_chunks_mut(ROWS * o).zip(x.par_chunks(ROWS * k)).for_each(|(y, x)| {
-            y.chunks_mut(o).for_each(|row| row.copy_from_slice(&b));
+        let mut y = Vec::with_capacity(n * o);
+        y.spare_capacity_mut()[..n * o].par_chunks_mut(ROWS * o).zip(x.par_chunks(ROWS * k)).for_each(|(y, x)| {
+            // the bias rows, which the product accumulates onto
+            let y = fill_rows(y, &b);
             matmul(y.len() / o, o, k, y, (x, k as isize, 1), (&w, o as isize, 1), true);
             if relu {
                 y.iter_mut().for_each(|v| *v = v.max(0.0));
             }
         });
+        // SAFETY: the chunks above cover all n * o values, and fill_rows wrote each.
+        unsafe { y.set_len(n * o) };
         tensor(y, &[n, o])
     }
 
@@ -91,10 +95,11 @@ impl DenseBackend for Flex {
     ) -> (FlexTensor, FlexTensor, FlexTensor) {
         let ((xs, x), (ws, w), (_, y), (_, g)) = (values(&x), values(&weight), values(&y), values(&grad));
         let (n, k, o) = (xs[0], xs[1], ws[1]);
-        let mut dx = vec![0f32; if input_grad { n * k } else { 0 }];
+        let dx_len = if input_grad { n * k } else { 0 };
+        let mut dx = Vec::with_capacity(dx_len);
         let per_lane = n.div_ceil(ROWS).div_ceil(LANES).max(1);
-        let lanes: Vec<Option<&mut [f32]>> = if input_grad {
-            dx.chunks_mut(per_lane * ROWS * k).map(Some).collect()
+        let lanes: Vec<Option<&mut [MaybeUninit<f32>]>> = if input_grad {
+            dx.spare_capacity_mut()[..dx_len].chunks_mut(per_lane * ROWS * k).map(Some).collect()
         } else {
             (0..n.div_ceil(per_lane * ROWS)).map(|_| None).collect()
         };
@@ -120,12 +125,14 @@ impl DenseBackend for Flex {
                     dz.chunks(o).for_each(|row| db.iter_mut().zip(row).for_each(|(b, v)| *b += v));
                     if let Some(dx) = dx.as_deref_mut() {
                         // dx (rows, k) = dz (rows, o) W^T (o, k)
-                        matmul(rows, k, o, &mut dx[j * ROWS * k..][..rows * k], (dz, o as isize, 1), (&w, 1, o as isize), false);
+                        matmul_into(rows, k, o, &mut dx[j * ROWS * k..], (dz, o as isize, 1), (&w, 1, o as isize));
                     }
                 }
                 (dw, db)
             })
             .collect();
+        // SAFETY: the lanes' blocks cover all dx_len values, and matmul_into wrote each.
+        unsafe { dx.set_len(dx_len) };
         let (mut dw, mut db) = (vec![0f32; k * o], vec![0f32; o]);
         for (pw, pb) in partial {
             dw.iter_mut().zip(&pw).for_each(|(a, b)| *a += b);
