@@ -415,11 +415,15 @@ pub struct IkConfig {
     pub max_iter: u32,
     pub pos_tol: f32,
     pub rot_tol: f32,
+    /// The action's step within the joint ranges: a dof whose target would leave its range stops at
+    /// the bound and the hand motion left over is solved again by the other dofs; false: the
+    /// reference's step, whose targets only the PD's clamp holds in range.
+    pub ranges: bool,
 }
 
 impl Default for IkConfig {
     fn default() -> Self {
-        Self { damping: 0.01, max_iter: 100, pos_tol: 1e-3, rot_tol: 0.01 }
+        Self { damping: 0.01, max_iter: 100, pos_tol: 1e-3, rot_tol: 0.01, ranges: true }
     }
 }
 
@@ -760,12 +764,15 @@ mod tests {
         assert_eq!((b.max_iterations, b.save_interval), (300, 50));
         // the reference's stage 1: the box fixed in training, no knocks, the gripper frame 6 cm down
         assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0 && cfg.task.tip_offset == 0.06);
+        // and its action IK, whose targets only the PD's clamp holds in the joint ranges
+        assert!(!cfg.ik.ranges);
         let d = Config::default();
-        assert!(d.task.box_free && d.task.knock_m == 0.01 && d.task.knock_deg == 10.0 && d.task.tip_offset == 0.045);
+        assert!(d.task.box_free && d.task.knock_m == 0.01 && d.task.knock_deg == 10.0 && d.task.tip_offset == 0.045 && d.ik.ranges);
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
-        (back.task.box_free, back.task.knock_m, back.task.tip_offset) = (d.task.box_free, d.task.knock_m, d.task.tip_offset);
-        assert_eq!(back, d, "only [bc], the box in training and the gripper frame depart");
+        (back.task.box_free, back.task.knock_m, back.task.tip_offset, back.ik.ranges) =
+            (d.task.box_free, d.task.knock_m, d.task.tip_offset, d.ik.ranges);
+        assert_eq!(back, d, "only [bc], the box in training, the gripper frame and the IK's ranges depart");
         // configs/student_stereo.toml: the default but for its pose head and pose loss
         let stereo = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_stereo.toml"))).unwrap();
         assert_eq!(stereo.bc, BcConfig { stereo_pose: true, pose_scaled: true, ..d.bc.clone() });

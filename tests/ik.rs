@@ -42,10 +42,12 @@ fn action_step_matches_cpu_twin() {
     sim.ik_step(&s, &sim.gpu.upload(&action));
     let gpu: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
     let mut want = vec![0.0; n * m.nv];
-    twin::ik::ik_step(&m.bodies, m.nv, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
-    // (J J^T + 1e-4 I) near singular configurations amplifies f32 rounding up to ~1e4 times.
-    let e = max_abs_diff(&gpu, &want);
-    eprintln!("action IK, GPU vs twin over {n} envs: {e:e}");
+    twin::ik::ik_step(&m.bodies, &m.dofs, m.hand, &sim.ik_opt, &qpos, &action, &mut want);
+    // (J J^T + 1e-4 I) near singular configurations amplifies f32 rounding up to ~1e4 times, and
+    // the step itself there reaches radians (a dof held at a limit leaves the others a Jacobian
+    // nearer singular still): the error is taken relative to the step, where that exceeds 1.
+    let e = (0..n * m.nv).map(|i| (gpu[i] - want[i]).abs() / (want[i] - qpos[i]).abs().max(1.0)).fold(0.0f32, f32::max);
+    eprintln!("action IK, GPU vs twin over {n} envs: {e:e} (relative to steps over 1)");
     assert!(e < 1e-3, "{e:e}");
 }
 
@@ -76,6 +78,68 @@ fn action_step_moves_the_hand_as_asked_and_opens_the_gripper() {
     for c in [&ctrl[..9], &ctrl[9..]] {
         assert_eq!((c[7], c[8]), (sim.ik_opt.gripper, sim.ik_opt.gripper), "fingers go to the open target");
     }
+}
+
+#[test]
+fn action_step_at_a_joint_limit_gives_the_held_motion_to_the_other_joints() {
+    let sim = sim();
+    let (m, ik) = (&sim.model, sim.ik_opt);
+    // Near the base with the elbow (dof 3) at its lower limit, where a teacher's hand stalled 5 cm
+    // beyond the box (docs/experiments/teacher.md, stop 55); the action asks toward the base and down.
+    let lo = m.dofs[3].range[0];
+    let q = [0.30, -0.17, -0.67, lo, -0.60, 2.74, 0.51, 0.04, 0.04];
+    let action = [-0.5f32, 0.0, -0.5, 0.0, 0.0, 0.0];
+    let s = sim.state(1).unwrap();
+    s.set_qpos(sim.gpu, &q);
+    sim.ik_step(&s, &sim.gpu.upload(&action));
+    let ctrl: Vec<f32> = sim.gpu.read(&s.ctrl).unwrap();
+    let mut want = vec![0.0; m.nv];
+    twin::ik::ik_step(&m.bodies, &m.dofs, m.hand, &ik, &q, &action, &mut want);
+    let e = max_abs_diff(&ctrl, &want);
+    assert!(e < 1e-4, "GPU vs twin at the limit: {e:e}");
+    // The plain step (the earlier one) drives the elbow past its limit, where the PD's clamp holds it.
+    let mut t = Tree::new(&m.bodies, m.nv);
+    t.q.copy_from_slice(&q);
+    t.fk(&m.bodies);
+    t.jacobian(&m.bodies, m.hand, t.xp[m.hand]);
+    let dx = action.map(|a| a * ik.action_scale);
+    let mut plain = vec![0.0; m.nv];
+    twin::ik::dls(&t.jlin, &t.jang, dx, ik.damping, &mut plain);
+    assert!(q[3] + plain[3] < lo - 0.01, "the plain step moves the elbow by {} from its limit", plain[3]);
+    let clamped: Vec<f32> = (0..m.nv).map(|i| (q[i] + plain[i]).clamp(m.dofs[i].range[0], m.dofs[i].range[1])).collect();
+    assert!(ctrl[..7].iter().zip(&m.dofs).all(|(v, d)| *v >= d.range[0] && *v <= d.range[1]), "targets within the ranges: {ctrl:?}");
+    // How far the hand lands from where the action asked, at each step's targets.
+    let (p0, r0) = hand_pose(&sim, &q);
+    let miss = |target: &[f32]| {
+        let (p, r) = hand_pose(&sim, target);
+        let turn = rotation_error(r, r0);
+        let dp = norm([p[0] - p0[0] - dx[0], p[1] - p0[1] - dx[1], p[2] - p0[2] - dx[2]]);
+        (dp, norm([turn[0] - dx[3], turn[1] - dx[4], turn[2] - dx[5]]))
+    };
+    let ((ours_p, ours_r), (clamp_p, clamp_r)) = (miss(&ctrl), miss(&clamped));
+    let linear = |target: &[f32]| {
+        let d: Vec<f32> = (0..6)
+            .map(|a| (0..7).map(|i| if a < 3 { t.jlin[i][a] } else { t.jang[i][a - 3] } * (target[i] - q[i])).sum::<f32>() - dx[a])
+            .collect();
+        (norm([d[0], d[1], d[2]]), norm([d[3], d[4], d[5]]))
+    };
+    eprintln!(
+        "asked {:.3} m: missed by {ours_p:.4} m, {ours_r:.4} rad (linearised {:?}); clamping alone {clamp_p:.4} m, {clamp_r:.4} rad (linearised {:?})",
+        norm([dx[0], dx[1], dx[2]]),
+        linear(&ctrl),
+        linear(&clamped)
+    );
+    assert!(ours_p < 0.5 * clamp_p && ours_r < clamp_r, "the other joints did not take the elbow's motion");
+    // `[ik] ranges = false` (the reference's step): the plain step, past the limit.
+    let mut cfg = Config::default();
+    cfg.ik.ranges = false;
+    let reference = Sim::from_model(model(), &cfg).unwrap();
+    let s = reference.state(1).unwrap();
+    s.set_qpos(reference.gpu, &q);
+    reference.ik_step(&s, &reference.gpu.upload(&action));
+    let ctrl: Vec<f32> = reference.gpu.read(&s.ctrl).unwrap();
+    let e = (0..7).map(|i| (ctrl[i] - q[i] - plain[i]).abs()).fold(0.0f32, f32::max);
+    assert!(e < 1e-4, "ranges off: {e:e} from the plain step");
 }
 
 /// 1000 hand poses of random configurations (so each is reachable), solved from the default pose.

@@ -54,6 +54,7 @@ struct IkOpt {
     rot_tol: f32,       // full solve: ... and this rotation error (rad)
     finger0: u32,       // dofs of the two fingers (take `gripper`, not IK)
     finger1: u32,
+    ranges: u32,        // 1: the action step keeps each dof's target in its range (ik.wgsl)
 }
 
 const GEOM_BOX: u32 = 0u;      // size.xyz: half extents

@@ -87,6 +87,7 @@ pub struct IkOpt {
     pub rot_tol: f32,
     pub finger0: u32,
     pub finger1: u32,
+    pub ranges: u32,
 }
 
 /// Mirrors WGSL `Geom`.
@@ -176,7 +177,7 @@ mod tests {
         assert_wgsl_layout!(super::Opt, "Opt", [gravity, timestep, friction, pad0, pad1, pad2]);
         assert_wgsl_layout!(super::Contact, "Contact", [pos, normal, body_a, body_b, key, pad0]);
         assert_wgsl_layout!(super::Impulse, "Impulse", [key, n, t1, t2]);
-        assert_wgsl_layout!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1]);
+        assert_wgsl_layout!(super::IkOpt, "IkOpt", [damping, action_scale, gripper, max_iter, pos_tol, rot_tol, finger0, finger1, ranges]);
         assert_wgsl_layout!(super::Geom, "Geom", [pos, quat, size, rgba, body, kind, flags, pad0]);
         assert_wgsl_layout!(super::Dims, "Dims", [n_env, n_body, nq, nv, body, pad0, pad1, pad2]);
         assert_wgsl_layout!(super::FreeBox, "FreeBox", [half, mass, inertia, friction, free, pad0, pad1, pad2]);

@@ -38,16 +38,40 @@ impl Sim {
 }
 
 /// shaders/ik.wgsl completed with its entry point for `model`: fk, the hand Jacobian, one damped
-/// least squares step on the scaled action, the targets.
+/// least squares step on the scaled action within the joint ranges (the twin's `dls_within`), the
+/// targets.
 pub(super) fn step_shader(model: &Model) -> Generated {
     tree::stage("ik", model, |o| {
         tree::fk(o, model);
         let h = model.hand;
         let cols = tree::jacobian(o, model, h, &format!("xp{h}"));
         for a in 0..6 {
-            wgsl!(o, "var x{a} = action[env * 6u + {a}u] * opt.action_scale;");
+            wgsl!(o, "let dx{a} = action[env * 6u + {a}u] * opt.action_scale;");
         }
-        dls(o, model.nv, &cols);
+        for i in 0..model.nv {
+            wgsl!(o, "var dq{i} = 0.0;");
+        }
+        let dx: [String; 6] = std::array::from_fn(|a| format!("dx{a}"));
+        dls(o, &cols, |i| (format!("jl{i}"), format!("ja{i}")), &dx);
+        // A dof whose target leaves its range stops at the bound (m{i} = 0, t{i} the step it can still
+        // take); the hand motion left over goes to the others, solved again without its column.
+        wgsl!(o, "var rl = vec3<f32>(dx0, dx1, dx2);\n    var ra = vec3<f32>(dx3, dx4, dx5);");
+        let limited: Vec<usize> = cols.iter().copied().filter(|&i| model.dofs[i].range[0] <= model.dofs[i].range[1]).collect();
+        for &i in &limited {
+            let [lo, hi] = model.dofs[i].range;
+            wgsl!(o, "let t{i} = clamp(q{i} + dq{i}, {lo:?}, {hi:?}) - q{i};");
+            wgsl!(o, "let m{i} = select(1.0, 0.0, opt.ranges != 0u && (q{i} + dq{i} < {lo:?} || q{i} + dq{i} > {hi:?}));");
+            wgsl!(o, "rl -= jl{i} * ((1.0 - m{i}) * t{i});\n    ra -= ja{i} * ((1.0 - m{i}) * t{i});");
+        }
+        let rest = ["rl.x", "rl.y", "rl.z", "ra.x", "ra.y", "ra.z"].map(String::from);
+        let masked = |i: usize| match limited.contains(&i) {
+            true => (format!("(jl{i} * m{i})"), format!("(ja{i} * m{i})")),
+            false => (format!("jl{i}"), format!("ja{i}")),
+        };
+        dls(o, &cols, masked, &rest);
+        for &i in &limited {
+            wgsl!(o, "dq{i} += (1.0 - m{i}) * t{i};");
+        }
         for i in 0..model.nv {
             wgsl!(o, "ctrl[env * {}u + {i}u] = select(q{i} + dq{i}, opt.gripper, {i}u == opt.finger0 || {i}u == opt.finger1);", model.nv);
         }
@@ -68,10 +92,10 @@ pub(super) fn solve_shader(model: &Model) -> Generated {
         wgsl!(o, "if it == opt.max_iter {{\n        break;\n    }}");
         let cols = tree::jacobian(o, model, h, "hp");
         wgsl!(o, "let sp = clamp_len(ep, MAX_STEP_POS);\n    let sr = clamp_len(er, MAX_STEP_ROT);");
-        for (a, e) in ["sp.x", "sp.y", "sp.z", "sr.x", "sr.y", "sr.z"].iter().enumerate() {
-            wgsl!(o, "var x{a} = {e};");
+        for i in 0..nv {
+            wgsl!(o, "var dq{i} = 0.0;");
         }
-        dls(o, nv, &cols);
+        dls(o, &cols, |i| (format!("jl{i}"), format!("ja{i}")), &["sp.x", "sp.y", "sp.z", "sr.x", "sr.y", "sr.z"].map(String::from));
         for i in 0..nv {
             wgsl!(
                 o,
@@ -87,13 +111,19 @@ pub(super) fn solve_shader(model: &Model) -> Generated {
     })
 }
 
-/// dls (twin: src/twin/ik.rs) written out, after `tree::jacobian` wrote the columns `cols` and with
-/// the hand motion in x0..x5: dq{i} for every dof. J J^T in 3x3 blocks [[ll, la], [la^T, aa]], plus
-/// lambda^2 on the diagonal, as the 6 x 6 lower triangle a{r}_{c}.
-fn dls(o: &mut String, nv: usize, cols: &[usize]) {
+/// dls (twin: src/twin/ik.rs) written out as one block, after `tree::jacobian` wrote the columns
+/// `cols`: `col(i)` gives column i's linear and angular parts (expressions), `dx` the hand motion;
+/// assigns dq{i} (declared by the caller) for every dof in cols. J J^T in 3x3 blocks
+/// [[ll, la], [la^T, aa]], plus lambda^2 on the diagonal, as the 6 x 6 lower triangle a{r}_{c}.
+fn dls(o: &mut String, cols: &[usize], col: impl Fn(usize) -> (String, String), dx: &[String; 6]) {
+    wgsl!(o, "{{");
+    for (a, e) in dx.iter().enumerate() {
+        wgsl!(o, "var x{a} = {e};");
+    }
     wgsl!(o, "var ll = mat3x3<f32>();\n    var la = mat3x3<f32>();\n    var aa = mat3x3<f32>();");
-    for i in cols {
-        wgsl!(o, "ll += outer(jl{i}, jl{i});\n    la += outer(jl{i}, ja{i});\n    aa += outer(ja{i}, ja{i});");
+    for &i in cols {
+        let (l, a) = col(i);
+        wgsl!(o, "ll += outer({l}, {l});\n    la += outer({l}, {a});\n    aa += outer({a}, {a});");
     }
     wgsl!(o, "let l2 = opt.damping * opt.damping;");
     for r in 0..6 {
@@ -109,10 +139,9 @@ fn dls(o: &mut String, nv: usize, cols: &[usize]) {
     tree::cholesky(o, 6);
     tree::chol_solve(o, 6);
     wgsl!(o, "let yl = vec3<f32>(x0, x1, x2);\n    let ya = vec3<f32>(x3, x4, x5);");
-    for i in 0..nv {
-        match cols.contains(&i) {
-            true => wgsl!(o, "let dq{i} = dot(jl{i}, yl) + dot(ja{i}, ya);"),
-            false => wgsl!(o, "let dq{i} = 0.0;"),
-        }
+    for &i in cols {
+        let (l, a) = col(i);
+        wgsl!(o, "dq{i} = dot({l}, yl) + dot({a}, ya);");
     }
+    wgsl!(o, "}}");
 }

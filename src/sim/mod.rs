@@ -75,6 +75,7 @@ impl Sim {
             rot_tol: cfg.ik.rot_tol,
             finger0: finger(model.left_finger),
             finger1: finger(model.right_finger),
+            ranges: cfg.ik.ranges as u32,
         };
         let geoms = model.moving_collision_geoms();
         Ok(Self {

@@ -9,13 +9,13 @@ use crate::layout::model::{Body, Dof, IkOpt};
 const MAX_STEP_POS: f32 = 0.1;
 const MAX_STEP_ROT: f32 = 0.5;
 
-/// dls: dq = J^T (J J^T + lambda^2 I)^-1 dx on the Jacobian in `t`.
-pub fn dls(t: &Tree, dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
+/// dls: dq = J^T (J J^T + lambda^2 I)^-1 dx, J's columns `jlin` (linear) and `jang` (angular).
+pub fn dls(jlin: &[V3], jang: &[V3], dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
     let nv = dq.len();
     // J J^T in 3x3 blocks, m[col][row] as WGSL's mat3x3: ll = sum jl jl^T, la = sum jl ja^T, aa = sum ja ja^T
     let (mut ll, mut la, mut aa) = ([[0.0f32; 3]; 3], [[0.0f32; 3]; 3], [[0.0f32; 3]; 3]);
     for i in 0..nv {
-        let (l, g) = (t.jlin[i], t.jang[i]);
+        let (l, g) = (jlin[i], jang[i]);
         for c in 0..3 {
             for r in 0..3 {
                 ll[c][r] += l[r] * l[c];
@@ -39,12 +39,43 @@ pub fn dls(t: &Tree, dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
     chol_factor(&mut a, 6);
     chol_solve(&a, 6, &mut x);
     for (i, d) in dq.iter_mut().enumerate() {
-        *d = dot(t.jlin[i], [x[0], x[1], x[2]]) + dot(t.jang[i], [x[3], x[4], x[5]]);
+        *d = dot(jlin[i], [x[0], x[1], x[2]]) + dot(jang[i], [x[3], x[4], x[5]]);
     }
 }
 
-/// ik.wgsl: qpos (n_env, nv), action (n_env, 6) -> ctrl (n_env, nv).
-pub fn ik_step(bodies: &[Body], nv: usize, hand: usize, opt: &IkOpt, qpos: &[f32], action: &[f32], ctrl: &mut [f32]) {
+/// dls within the joint ranges, on the Jacobian in `t` at its q: a dof whose target q + dq leaves
+/// its range stops at the bound, and the hand motion it leaves undone is solved again by the other
+/// dofs, its column removed. Clamping the target alone (the PD does) lets that motion go missing:
+/// near the base the elbow sits at its limit and the hand stalled 5 cm short of the box, however the
+/// policy pushed (docs/experiments/teacher.md, stop 55). The second solve always runs, so where no dof
+/// is held (or `ranges` is off: the reference's step) it repeats the first.
+pub fn dls_within(t: &Tree, dofs: &[Dof], ranges: bool, dx: [f32; 6], lambda: f32, dq: &mut [f32]) {
+    dls(&t.jlin, &t.jang, dx, lambda, dq);
+    let (mut jlin, mut jang, mut rest) = (t.jlin.clone(), t.jang.clone(), dx);
+    let mut held = vec![None; dq.len()];
+    for (i, d) in dofs.iter().enumerate() {
+        let [lo, hi] = d.range;
+        let v = t.q[i] + dq[i];
+        if ranges && lo <= hi && (v < lo || v > hi) {
+            let step = v.clamp(lo, hi) - t.q[i];
+            for a in 0..3 {
+                rest[a] -= t.jlin[i][a] * step;
+                rest[a + 3] -= t.jang[i][a] * step;
+            }
+            (jlin[i], jang[i], held[i]) = ([0.0; 3], [0.0; 3], Some(step));
+        }
+    }
+    dls(&jlin, &jang, rest, lambda, dq);
+    for (d, h) in dq.iter_mut().zip(held) {
+        if let Some(step) = h {
+            *d += step;
+        }
+    }
+}
+
+/// ik.wgsl: qpos (n_env, nv), action (n_env, 6) -> ctrl (n_env, nv), within the ranges of `dofs`.
+pub fn ik_step(bodies: &[Body], dofs: &[Dof], hand: usize, opt: &IkOpt, qpos: &[f32], action: &[f32], ctrl: &mut [f32]) {
+    let nv = dofs.len();
     let mut t = Tree::new(bodies, nv);
     let mut dq = vec![0.0; nv];
     for env in 0..qpos.len() / nv {
@@ -52,7 +83,7 @@ pub fn ik_step(bodies: &[Body], nv: usize, hand: usize, opt: &IkOpt, qpos: &[f32
         t.fk(bodies);
         t.jacobian(bodies, hand, t.xp[hand]);
         let dx: [f32; 6] = std::array::from_fn(|a| action[env * 6 + a] * opt.action_scale);
-        dls(&t, dx, opt.damping, &mut dq);
+        dls_within(&t, dofs, opt.ranges != 0, dx, opt.damping, &mut dq);
         for i in 0..nv {
             let finger = i == opt.finger0 as usize || i == opt.finger1 as usize;
             ctrl[env * nv + i] = if finger { opt.gripper } else { t.q[i] + dq[i] };
@@ -115,7 +146,7 @@ pub fn ik_solve(
             }
             t.jacobian(bodies, hand, hp);
             let (sp, sr) = (clamp_len(ep, MAX_STEP_POS), clamp_len(er, MAX_STEP_ROT));
-            dls(&t, [sp[0], sp[1], sp[2], sr[0], sr[1], sr[2]], opt.damping, &mut dq);
+            dls(&t.jlin, &t.jang, [sp[0], sp[1], sp[2], sr[0], sr[1], sr[2]], opt.damping, &mut dq);
             for (i, d) in dofs.iter().enumerate() {
                 let v = t.q[i] + dq[i];
                 t.q[i] = if d.range[0] <= d.range[1] { v.clamp(d.range[0], d.range[1]) } else { v };
