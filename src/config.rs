@@ -249,8 +249,8 @@ impl Default for TaskConfig {
             box_density: 600.0,
             box_friction: 1.0,
             box_free: true,
-            knock_m: 0.01,
-            knock_deg: 10.0,
+            knock_m: 0.005,
+            knock_deg: 5.0,
         }
     }
 }
@@ -767,7 +767,7 @@ mod tests {
         // and its action IK, whose targets only the PD's clamp holds in the joint ranges
         assert!(!cfg.ik.ranges);
         let d = Config::default();
-        assert!(d.task.box_free && d.task.knock_m == 0.01 && d.task.knock_deg == 10.0 && d.task.tip_offset == 0.045 && d.ik.ranges);
+        assert!(d.task.box_free && d.task.knock_m == 0.005 && d.task.knock_deg == 5.0 && d.task.tip_offset == 0.045 && d.ik.ranges);
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
         (back.task.box_free, back.task.knock_m, back.task.tip_offset, back.ik.ranges) =
