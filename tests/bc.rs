@@ -50,7 +50,7 @@ fn distillation_starts_with_the_environments_spread_over_their_episodes() {
     use grasp_gpu::rl::{algorithms::Bc, env::VecEnv, networks::Mlp, runners::Distiller};
     let mut cfg = grasp_gpu::config::Config::default();
     cfg.bc.buffer_steps = 2;
-    // the untrained teacher can push a box 1 cm, and a knock ends its episode early: this test
+    // the untrained teacher can push a box 5 mm, and a knock ends its episode early: this test
     // counts the time limits' resets only
     cfg.task.knock_m = 0.0;
     let n = 32;

@@ -11,7 +11,7 @@ use grasp_gpu::rl::env::VecEnv;
 use grasp_gpu::task::grasp::GraspEnv;
 use grasp_gpu::twin;
 
-/// The default task: the box free, an episode ended by a knock of 1 cm or 10 degrees.
+/// The default task: the box free, an episode ended by a knock of 5 mm or 5 degrees.
 fn env(n: usize, seed: u32) -> GraspEnv {
     let mut cfg = Config::default();
     cfg.task.seed = seed;
@@ -42,8 +42,8 @@ fn task_stage_matches_cpu_twin_on_random_states() {
 }
 
 /// The same with the box free and knocks ending episodes (the default): a third of the boxes lie
-/// near where their reset put them (up to 2 cm off, tipped up to 20 degrees), so that some are
-/// knocked and some not.
+/// near where their reset put them (up to twice the knock rule's distance off, tipped up to twice
+/// its angle), so that some are knocked and some not.
 #[test]
 fn task_stage_matches_cpu_twin_with_knocks() {
     twin_matches(&env(1024, 3));
@@ -54,6 +54,12 @@ fn twin_matches(e: &GraspEnv) {
     e.reset_all(false);
     let (gpu, m, s) = (e.sim.gpu, &e.sim.model, &e.state);
     let mut rng = Rng(9);
+    // twice the knock rule's distance and angle, so that about a quarter of these boxes stay within
+    // both (a fixed box has no rule: 2 cm and 20 degrees)
+    let (far, tip) = match e.opt.knock_m > 0.0 {
+        true => (2.0 * e.opt.knock_m, 2.0 * e.opt.knock_cos.acos()),
+        false => (0.02, 20f32.to_radians()),
+    };
     // random arm states, box poses, and counters: some episodes time out this step, a few states are NaN
     let mut qpos = random_qpos(m, n, 4);
     let mut qvel: Vec<f32> = (0..n * m.nv).map(|_| rng.uniform(-1.0, 1.0)).collect();
@@ -64,7 +70,7 @@ fn twin_matches(e: &GraspEnv) {
         .flat_map(|i| {
             if i % 3 == 0 {
                 let [x, y] = reset_xy(e, i, episode[i].resets);
-                let (r, dir, tilt) = (rng.uniform(0.0, 0.02), rng.uniform(-3.2, 3.2), rng.uniform(0.0, 20f32.to_radians()));
+                let (r, dir, tilt) = (rng.uniform(0.0, far), rng.uniform(-3.2, 3.2), rng.uniform(0.0, tip));
                 let q = twin::math::quat_mul(twin::math::quat_axis_angle([1.0, 0.0, 0.0], tilt), [0.0, 1.0, 0.0, 0.0]);
                 [x + r * dir.cos(), y + r * dir.sin(), 0.025, q[0], q[1], q[2], q[3]]
             } else {
@@ -222,7 +228,8 @@ fn ten_thousand_resets_fill_the_reset_ranges() {
 }
 
 /// A box moved 2 cm in the table's plane, or tipped by 20 degrees, ends its episode as done without
-/// a time-out; one moved 5 mm, or raised 2 cm, does not; a fixed box (the reference's) never does.
+/// a time-out; one moved half the rule's distance (2.5 mm by default), or raised 2 cm, does not; a
+/// fixed box (the reference's) never does.
 #[test]
 fn a_knocked_box_ends_the_episode_without_a_time_out() {
     let n = 6;
@@ -234,7 +241,7 @@ fn a_knocked_box_ends_the_episode_without_a_time_out() {
         let tip = twin::math::quat_mul(twin::math::quat_axis_angle([0.0, 1.0, 0.0], 20f32.to_radians()), [0.0, 1.0, 0.0, 0.0]);
         pose[7] += 0.02; // env 1: 2 cm along x
         pose[2 * 7 + 3..2 * 7 + 7].copy_from_slice(&tip); // env 2: tipped
-        pose[3 * 7 + 1] -= 0.005; // env 3: 5 mm along y
+        pose[3 * 7 + 1] -= 0.5 * Config::default().task.knock_m; // env 3: half the rule along y
         pose[4 * 7 + 2] += 0.02; // env 4: raised
         pose[5 * 7] -= 0.008; // env 5: 1.13 cm in the plane
         pose[5 * 7 + 1] += 0.008;
