@@ -175,7 +175,7 @@ impl Default for PpoConfig {
         Self {
             experiment: "grasp".into(),
             num_envs: 2048,
-            max_iterations: 300,
+            max_iterations: 200,
             steps_per_env: 24,
             actor_hidden: vec![256, 256, 128],
             critic_hidden: vec![256, 256, 128],
@@ -764,15 +764,17 @@ mod tests {
         assert_eq!((b.max_iterations, b.save_interval), (300, 50));
         // the reference's stage 1: the box fixed in training, no knocks, the gripper frame 6 cm down
         assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0 && cfg.task.tip_offset == 0.06);
-        // and its action IK, whose targets only the PD's clamp holds in the joint ranges
-        assert!(!cfg.ik.ranges);
+        // and its action IK, whose targets only the PD's clamp holds in the joint ranges, and 300
+        // iterations
+        assert!(!cfg.ik.ranges && cfg.ppo.max_iterations == 300 && Config::default().ppo.max_iterations == 200);
         let d = Config::default();
         assert!(d.task.box_free && d.task.knock_m == 0.005 && d.task.knock_deg == 5.0 && d.task.tip_offset == 0.045 && d.ik.ranges);
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
         (back.task.box_free, back.task.knock_m, back.task.tip_offset, back.ik.ranges) =
             (d.task.box_free, d.task.knock_m, d.task.tip_offset, d.ik.ranges);
-        assert_eq!(back, d, "only [bc], the box in training, the gripper frame and the IK's ranges depart");
+        back.ppo.max_iterations = d.ppo.max_iterations;
+        assert_eq!(back, d, "only [bc], the box in training, the gripper frame, the IK's ranges and stage 1's length depart");
         // configs/student_stereo.toml: the default but for its pose head and pose loss
         let stereo = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_stereo.toml"))).unwrap();
         assert_eq!(stereo.bc, BcConfig { stereo_pose: true, pose_scaled: true, ..d.bc.clone() });
