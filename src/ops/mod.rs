@@ -108,7 +108,6 @@ fn matmul_into<'a>(
 }
 
 /// gemm on a row-major dst (m, n) at `dst`, which must hold m x n values (read only with accumulate).
-#[allow(clippy::too_many_arguments)]
 unsafe fn gemm_into(m: usize, n: usize, k: usize, dst: *mut f32, a: (&[f32], isize, isize), b: (&[f32], isize, isize), accumulate: bool) {
     let (a, a_rs, a_cs) = a;
     let (b, b_rs, b_cs) = b;
