@@ -214,13 +214,22 @@ fn write_config(cfg: &Config, dir: &std::path::Path, ranks: &Ranks) -> Result<()
 
 /// The first Ctrl-C sets `stop` (the loop saves and returns after its iteration), a second exits.
 fn on_ctrl_c(stop: Arc<AtomicBool>) -> Result<()> {
+    let seen = AtomicBool::new(false);
     ctrlc::set_handler(move || {
-        if stop.swap(true, Ordering::SeqCst) {
-            std::process::exit(130); // a second Ctrl-C: leave at once
+        if second_ctrl_c(&seen, &stop) {
+            std::process::exit(130); // leave at once
         }
         eprintln!("\ninterrupt: finishing this iteration, then saving a checkpoint (Ctrl-C again to quit now)");
     })
     .context("cannot install the Ctrl-C handler")
+}
+
+/// Records a Ctrl-C in `stop`; true when it is this process's second. Counted in `seen`, not read
+/// from `stop`: under mpiexec the other ranks can set `stop` (agree_stop) before the Ctrl-C the
+/// launcher passes on reaches this rank, and that first one must not be taken for a second.
+fn second_ctrl_c(seen: &AtomicBool, stop: &AtomicBool) -> bool {
+    stop.store(true, Ordering::SeqCst);
+    seen.swap(true, Ordering::SeqCst)
 }
 
 fn distill(cfg: Config, saved: &Config, args: &Args, dir: PathBuf, ranks: &Ranks) -> Result<()> {
@@ -286,5 +295,19 @@ fn distill(cfg: Config, saved: &Config, args: &Args, dir: PathBuf, ranks: &Ranks
     match ranks.is_root() {
         true => d.learn(b.max_iterations, Progress::new(d.iteration, b.max_iterations)),
         false => d.learn(b.max_iterations, |_: &str| {}),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ctrl_c_after_the_other_ranks_agreed_to_stop_is_the_first_and_the_next_is_the_second() {
+        let (seen, stop) = (AtomicBool::new(false), AtomicBool::new(true));
+        assert!(!second_ctrl_c(&seen, &stop), "the stop was agreed, but this process saw no Ctrl-C yet");
+        assert!(second_ctrl_c(&seen, &stop));
+        let (seen, stop) = (AtomicBool::new(false), AtomicBool::new(false));
+        assert!(!second_ctrl_c(&seen, &stop) && stop.load(Ordering::SeqCst), "the first sets stop");
     }
 }
