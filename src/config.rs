@@ -175,7 +175,7 @@ impl Default for PpoConfig {
         Self {
             experiment: "grasp".into(),
             num_envs: 2048,
-            max_iterations: 200,
+            max_iterations: 250,
             steps_per_env: 24,
             actor_hidden: vec![256, 256, 128],
             critic_hidden: vec![256, 256, 128],
@@ -766,7 +766,7 @@ mod tests {
         assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0 && cfg.task.tip_offset == 0.06);
         // and its action IK, whose targets only the PD's clamp holds in the joint ranges, and 300
         // iterations
-        assert!(!cfg.ik.ranges && cfg.ppo.max_iterations == 300 && Config::default().ppo.max_iterations == 200);
+        assert!(!cfg.ik.ranges && cfg.ppo.max_iterations == 300 && Config::default().ppo.max_iterations == 250);
         let d = Config::default();
         assert!(d.task.box_free && d.task.knock_m == 0.005 && d.task.knock_deg == 5.0 && d.task.tip_offset == 0.045 && d.ik.ranges);
         let mut back = cfg.clone();

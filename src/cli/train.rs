@@ -30,7 +30,7 @@ pub struct Args {
     /// Parallel environments (default: ppo.num_envs of the config, 2048; bc: bc.num_envs, 1000).
     #[arg(short = 'B', long)]
     pub num_envs: Option<usize>,
-    /// Training iterations (default: ppo.max_iterations, 300, or bc.max_iterations, 120); with
+    /// Training iterations (default: ppo.max_iterations, 250, or bc.max_iterations, 120); with
     /// --resume, the iteration to stop at, which must lie past the newest checkpoint's.
     #[arg(long)]
     pub max_iterations: Option<usize>,
