@@ -766,14 +766,13 @@ mod tests {
         assert!(!cfg.task.box_free && cfg.task.knock_m == 0.0 && cfg.task.tip_offset == 0.06);
         // and its action IK, whose targets only the PD's clamp holds in the joint ranges, and 300
         // iterations
-        assert!(!cfg.ik.ranges && cfg.ppo.max_iterations == 300 && Config::default().ppo.max_iterations == 250);
         let d = Config::default();
+        assert!(!cfg.ik.ranges && cfg.ppo.max_iterations == 300 && d.ppo.max_iterations == 250);
         assert!(d.task.box_free && d.task.knock_m == 0.005 && d.task.knock_deg == 5.0 && d.task.tip_offset == 0.045 && d.ik.ranges);
         let mut back = cfg.clone();
         back.bc = d.bc.clone();
-        (back.task.box_free, back.task.knock_m, back.task.tip_offset, back.ik.ranges) =
-            (d.task.box_free, d.task.knock_m, d.task.tip_offset, d.ik.ranges);
-        back.ppo.max_iterations = d.ppo.max_iterations;
+        (back.task.box_free, back.task.knock_m, back.task.tip_offset, back.ik.ranges, back.ppo.max_iterations) =
+            (d.task.box_free, d.task.knock_m, d.task.tip_offset, d.ik.ranges, d.ppo.max_iterations);
         assert_eq!(back, d, "only [bc], the box in training, the gripper frame, the IK's ranges and stage 1's length depart");
         // configs/student_stereo.toml: the default but for its pose head and pose loss
         let stereo = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student_stereo.toml"))).unwrap();
